@@ -1,0 +1,1 @@
+"""Subcommands of ./drumdem: one module each, discovered by drumdem.cli."""

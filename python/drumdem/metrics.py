@@ -1,0 +1,209 @@
+"""Shape metrics of a free-surface profile (SPEC §9), all in reduced units x̃ = x/R, ỹ = y/R.
+
+- S index: ``S = s_c/s_e − 1``, where ``s_c`` is the slope of a straight-line fit of ỹ(x̃) over
+  the centre ``|x̃| ≤ 0.25`` and ``s_e`` over the two edges together ``0.5 ≤ |x̃| ≤ 0.8``. A flat
+  surface gives 0; the S shape of the paper (steep centre, Eq. 7's slope is largest at the
+  centre and falls to μ_i at the wall) gives S > 0.
+- Collapse (Fig. 5): runs at equal Λ should give one curve. ``collapse_spread`` is the RMS of
+  pairwise differences of ỹ(x̃) on ``|x̃| ≤ 0.8`` within one group; ``collapse_separation`` the
+  RMS difference to runs at another Λ. A collapse holds when spread ≪ separation.
+
+Profiles are given as ``(x, y)`` pairs or objects with ``.x`` and ``.y`` (e.g.
+:class:`drumdem.model.SurfaceProfile`, :class:`drumdem.fit.ProfileData`).
+"""
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SIndex", "line_slope", "s_index", "model_s_index", "predicted_s_index",
+           "collapse_spread", "collapse_separation", "collapse"]
+
+CENTER = 0.25       # |x̃| ≤ CENTER: the window of s_c
+EDGE = (0.5, 0.8)   # EDGE[0] ≤ |x̃| ≤ EDGE[1]: the window of s_e
+COLLAPSE_X_MAX = 0.8
+
+
+@dataclass(frozen=True)
+class SIndex:
+    """S = s_c/s_e − 1 with its parts. Errors are NaN when no σ was given.
+
+    The two windows hold disjoint points, so σ_S = |s_c/s_e| sqrt((σ_c/s_c)² + (σ_e/s_e)²).
+    """
+
+    value: float
+    error: float
+    s_c: float
+    s_c_error: float
+    s_e: float
+    s_e_error: float
+    n_c: int
+    n_e: int
+
+
+def _xy(profile):
+    if hasattr(profile, "x") and hasattr(profile, "y"):
+        return np.asarray(profile.x, float), np.asarray(profile.y, float)
+    x, y = profile
+    return np.asarray(x, float), np.asarray(y, float)
+
+
+def _weighted_slope(x, y, w):
+    """Slope of the weighted least-squares line and 1/sqrt(Σw (x − x̄)²) (its σ when w = 1/σ²).
+
+    Centred sums so a straight line returns its own slope to rounding."""
+    sw = w.sum()
+    xm = (w * x).sum() / sw
+    ym = (w * y).sum() / sw
+    sxx = (w * (x - xm) ** 2).sum()
+    if not sxx > 0.0:
+        raise ValueError("a straight-line fit needs at least two distinct abscissae")
+    return (w * (x - xm) * (y - ym)).sum() / sxx, 1.0 / math.sqrt(sxx)
+
+
+def line_slope(x, y, sigma=None):
+    """Slope of a straight-line fit ỹ ≈ c + s x̃ and its standard error.
+
+    sigma: per-point σ of ỹ [R] (weights 1/σ²); None: unweighted, error NaN.
+    Returns (s, σ_s)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if sigma is None:
+        s, _ = _weighted_slope(x, y, np.ones_like(x))
+        return s, math.nan
+    sigma = np.asarray(sigma, float)
+    if np.any(~(sigma > 0.0)):
+        raise ValueError("sigma must be > 0 everywhere it is given")
+    return _weighted_slope(x, y, 1.0 / sigma**2)
+
+
+def _window_masks(x, center, edge):
+    ax = np.abs(x)
+    return ax <= center, (ax >= edge[0]) & (ax <= edge[1])
+
+
+def s_index(x, y, sigma=None, *, center=CENTER, edge=EDGE):
+    """S index of a measured or sampled profile: S = s_c/s_e − 1 (SPEC §9).
+
+    x, y: x/R and y/R [-]; sigma: σ of y/R per point (optional; gives the errors).
+    center: s_c window |x̃| ≤ center; edge: s_e window edge[0] ≤ |x̃| ≤ edge[1], both sides.
+    NaN points are ignored. Returns :class:`SIndex`.
+    """
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    sig = None if sigma is None else np.asarray(sigma, float)
+    ok = np.isfinite(x) & np.isfinite(y)
+    if sig is not None:
+        ok &= np.isfinite(sig)
+    x, y = x[ok], y[ok]
+    sig = None if sig is None else sig[ok]
+    mc, me = _window_masks(x, center, edge)
+    if mc.sum() < 2 or me.sum() < 2:
+        raise ValueError(f"S index needs >= 2 points in |x| <= {center} and in "
+                         f"{edge[0]} <= |x| <= {edge[1]} (got {mc.sum()}, {me.sum()})")
+    sc, sc_err = line_slope(x[mc], y[mc], None if sig is None else sig[mc])
+    se, se_err = line_slope(x[me], y[me], None if sig is None else sig[me])
+    ratio = sc / se
+    err = abs(ratio) * math.hypot(sc_err / sc, se_err / se) if sig is not None else math.nan
+    return SIndex(ratio - 1.0, err, sc, sc_err, se, se_err, int(mc.sum()), int(me.sum()))
+
+
+def _gauss_nodes(intervals, n_nodes):
+    """Gauss–Legendre nodes and weights over a union of intervals."""
+    t, w = np.polynomial.legendre.leggauss(n_nodes)
+    xs, ws = [], []
+    for lo, hi in intervals:
+        if hi > lo:
+            xs.append(0.5 * (hi - lo) * t + 0.5 * (hi + lo))
+            ws.append(0.5 * (hi - lo) * w)
+    return np.concatenate(xs), np.concatenate(ws)
+
+
+def model_s_index(model, x0=0.0, y0=0.0, *, center=CENTER, edge=EDGE, n_nodes=48):
+    """The S index a model surface predicts: the continuum version of :func:`s_index`.
+
+    s_c, s_e are the slopes of the least-squares lines minimising ∫(ỹ − c − s x̃)² dx̃ over
+    each window (Gauss–Legendre quadrature on the dense output of the accurate solution
+    through (x0, y0)). Where the surface has met the wall inside a window, the wall itself
+    (ỹ = ±sqrt(1 − x̃²)) stands in for it, as in a measured profile; the windows are split at
+    the crossings so the kink does not spoil the quadrature.
+    model: a :class:`drumdem.model.LambdaModel`. Returns S (float).
+    """
+    left, right = model.wall_crossings(x0, y0)
+    cuts = sorted(c for c in (left[0], right[0]))
+
+    def split(lo, hi):
+        pts = [lo] + [c for c in cuts if lo < c < hi] + [hi]
+        return list(zip(pts[:-1], pts[1:]))
+
+    xc, wc = _gauss_nodes(split(-center, center), n_nodes)
+    xe, we = _gauss_nodes(split(-edge[1], -edge[0]) + split(edge[0], edge[1]), n_nodes)
+    yc = model.profile(xc, x0, y0, follow_wall=True).y
+    ye = model.profile(xe, x0, y0, follow_wall=True).y
+    sc, _ = _weighted_slope(xc, yc, wc)
+    se, _ = _weighted_slope(xe, ye, we)
+    return sc / se - 1.0
+
+
+def predicted_s_index(mu_i, mu_w, lam, a=1.0, x0=0.0, y0=0.0, **windows):
+    """Model S index for μ_i, μ_w, Λ (and a) of Eq. 7, surface through (x0, y0) [R]."""
+    from .model import LambdaModel
+    return model_s_index(LambdaModel(mu_i, mu_w, lam, a), x0, y0, **windows)
+
+
+def _common_grid(profiles, x_max, n_grid):
+    lo, hi = -x_max, x_max
+    for p in profiles:
+        x, y = _xy(p)
+        x = x[np.isfinite(y)]
+        if x.size < 2:
+            raise ValueError("a profile has fewer than two finite points")
+        lo, hi = max(lo, x.min()), min(hi, x.max())
+    if not hi > lo:
+        raise ValueError("the profiles share no abscissa range")
+    return np.linspace(lo, hi, n_grid)
+
+
+def _on_grid(profile, grid):
+    x, y = _xy(profile)
+    ok = np.isfinite(x) & np.isfinite(y)
+    order = np.argsort(x[ok])
+    return np.interp(grid, x[ok][order], y[ok][order])
+
+
+def collapse_spread(profiles, *, x_max=COLLAPSE_X_MAX, n_grid=161):
+    """RMS [R] of the pairwise differences ỹ_i − ỹ_j over all pairs i < j of runs at equal Λ,
+    on a common grid of n_grid points spanning |x̃| ≤ x_max (limited to the range every
+    profile covers; linear interpolation)."""
+    profiles = list(profiles)
+    if len(profiles) < 2:
+        raise ValueError("collapse spread needs at least two profiles")
+    grid = _common_grid(profiles, x_max, n_grid)
+    ys = [_on_grid(p, grid) for p in profiles]
+    sq = [np.mean((a - b) ** 2) for a, b in itertools.combinations(ys, 2)]
+    return math.sqrt(float(np.mean(sq)))
+
+
+def collapse_separation(profiles, others, *, x_max=COLLAPSE_X_MAX, n_grid=161):
+    """RMS [R] of the differences between each run of `profiles` (one Λ) and each run of
+    `others` (another Λ; a single profile is accepted) on the common grid of all of them."""
+    profiles = list(profiles)
+    if hasattr(others, "x") or (isinstance(others, tuple) and len(others) == 2
+                                and np.ndim(others[0]) == 1):
+        others = [others]
+    others = list(others)
+    if not profiles or not others:
+        raise ValueError("collapse separation needs profiles on both sides")
+    grid = _common_grid(profiles + others, x_max, n_grid)
+    ys = [_on_grid(p, grid) for p in profiles]
+    zs = [_on_grid(p, grid) for p in others]
+    return math.sqrt(float(np.mean([np.mean((a - b) ** 2) for a in ys for b in zs])))
+
+
+def collapse(profiles, others, *, x_max=COLLAPSE_X_MAX, n_grid=161):
+    """Fig. 5's test in numbers: {"spread", "separation", "ratio" = spread/separation}."""
+    spread = collapse_spread(profiles, x_max=x_max, n_grid=n_grid)
+    sep = collapse_separation(profiles, others, x_max=x_max, n_grid=n_grid)
+    return {"spread": spread, "separation": sep,
+            "ratio": spread / sep if sep > 0 else math.inf}

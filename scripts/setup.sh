@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# One-step set-up on a fresh Debian bookworm machine: install every dependency from
+# Debian's packages (no PyPI), then configure and build the native engine in build/.
+# Idempotent: packages already present are not fetched again; the build is incremental.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PACKAGES=(
+  cmake g++ make libeigen3-dev pybind11-dev libboost-dev python3-dev python3-pybind11
+  python3-numpy python3-scipy python3-matplotlib python3-pytest python3-tqdm
+  python3-distributed yade
+)
+missing=()
+for p in "${PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+if [ ${#missing[@]} -gt 0 ]; then
+  echo "setup: installing ${missing[*]}"
+  SUDO=""; [ "$(id -u)" -eq 0 ] || SUDO="sudo"
+  $SUDO apt-get update -q
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -q --no-install-recommends "${missing[@]}"
+fi
+
+cmake -S . -B build -DCMAKE_BUILD_TYPE=Release -DPython_EXECUTABLE=/usr/bin/python3 > build.log 2>&1 \
+  || { cat build.log; exit 1; }
+cmake --build build -j "$(nproc)" >> build.log 2>&1 || { tail -50 build.log; exit 1; }
+echo "setup: built $(ls python/drumdem/_drumdem*.so)"

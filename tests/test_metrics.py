@@ -1,0 +1,93 @@
+"""Shape metrics (SPEC §9) against analytic values."""
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(REPO, "python"))
+
+from drumdem.metrics import (collapse, collapse_separation, collapse_spread,  # noqa: E402
+                             line_slope, model_s_index, predicted_s_index, s_index)
+from drumdem.model import LambdaModel  # noqa: E402
+
+BINS = np.arange(-0.975, 1.0, 0.05)
+
+
+def test_s_index_of_a_straight_line_is_zero():
+    for slope, c in [(0.3, 0.0), (0.55, 0.02), (1.2, -0.1)]:
+        y = c + slope * BINS
+        s = s_index(BINS, y)
+        assert abs(s.value) < 1e-12 and math.isnan(s.error)
+        assert s.s_c == pytest.approx(slope, rel=1e-13) and s.s_e == pytest.approx(slope, rel=1e-13)
+        assert s.n_c == 10 and s.n_e == 12    # |x| <= 0.25 and 0.5 <= |x| <= 0.8 on 0.05 bins
+        s = s_index(BINS, y, np.full(BINS.size, 0.01))
+        assert abs(s.value) < 1e-12 and s.error > 0
+
+
+def test_slope_error_is_the_textbook_one():
+    # σ_s² = σ² / Σ(x − x̄)² for equal σ.
+    x = np.linspace(-1, 1, 11)
+    _, err = line_slope(x, 2 * x, np.full(x.size, 0.1))
+    assert err == pytest.approx(0.1 / math.sqrt(np.sum(x ** 2)), rel=1e-14)
+
+
+def test_s_index_error_matches_the_scatter():
+    # Straight lines plus noise of known σ: the spread of S over draws is the stated error.
+    rng = np.random.default_rng(5)
+    sig = 0.005
+    vals, errs = [], []
+    for _ in range(300):
+        s = s_index(BINS, 0.4 * BINS + rng.normal(0, sig, BINS.size), np.full(BINS.size, sig))
+        vals.append(s.value)
+        errs.append(s.error)
+    assert np.std(vals) == pytest.approx(np.mean(errs), rel=0.15)
+    assert abs(np.mean(vals)) < 3 * np.mean(errs) / math.sqrt(300) + 1e-3
+
+
+def test_model_s_index_flat_and_growing_with_beta():
+    assert abs(predicted_s_index(0.3, 0.0, 1.0)) < 1e-12
+    s = [predicted_s_index(0.3, mu_w, 1.0) for mu_w in (0.25, 0.5, 1.0, 1.5)]
+    assert s[0] > 0 and np.all(np.diff(s) > 0)
+
+
+@pytest.mark.parametrize("mu_i,mu_w,lam", [(0.3, 0.5, 1.0), (0.35, 0.8, 0.43), (0.3, 2.0, 1.0)])
+def test_s_index_of_a_model_profile_matches_the_model(mu_i, mu_w, lam):
+    # Bin centres of a fine midpoint grid: the discrete fit tends to the continuum one as dx².
+    m = LambdaModel(mu_i, mu_w, lam)
+    dx = 1e-3
+    x = np.arange(-1 + dx / 2, 1, dx)
+    s_data = s_index(x, m(x, follow_wall=True)).value
+    s_mod = model_s_index(m)
+    assert s_data == pytest.approx(s_mod, abs=2e-5, rel=1e-4)
+    assert m.s_index() == s_mod
+
+
+def test_collapse_spread_of_identical_profiles_is_zero():
+    y = LambdaModel(0.3, 1.0, 1.0)(BINS, follow_wall=True)
+    assert collapse_spread([(BINS, y), (BINS, y.copy()), (BINS, y.copy())]) == 0.0
+
+
+def test_collapse_of_shifted_profiles():
+    # Offsets 0, c, 2c: pair differences c, 2c, c → RMS sqrt(2) c; separation to +c is c.
+    c = 0.01
+    y = 0.3 * BINS
+    group = [(BINS, y), (BINS, y + c), (BINS, y + 2 * c)]
+    assert collapse_spread(group) == pytest.approx(math.sqrt(2) * c, rel=1e-12)
+    assert collapse_separation([(BINS, y)], (BINS, y + c)) == pytest.approx(c, rel=1e-12)
+    # Different grids, one straight line: linear interpolation is exact.
+    x2 = np.linspace(-0.9, 0.95, 37)
+    assert collapse_spread([(BINS, y), (x2, 0.3 * x2)]) < 1e-14
+
+
+def test_equal_beta_collapses_and_different_beta_separates():
+    # Eq. 7 sees only β = μ_w Λ: (1, 0.3) and (0.5, 0.6) are one curve (Fig. 5's collapse).
+    a = LambdaModel(0.3, 1.0, 0.3).profile()
+    b = LambdaModel(0.3, 0.5, 0.6).profile()
+    other = LambdaModel(0.3, 1.0, 0.06).profile()
+    res = collapse([a, b], [other])
+    assert res["spread"] < 1e-10
+    assert res["separation"] > 1e-3
+    assert res["ratio"] < 1e-6

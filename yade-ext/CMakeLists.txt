@@ -1,0 +1,18 @@
+# The C++ core is a plain library (no Python in it); bindings/ is a thin pybind11 layer.
+file(GLOB DRUMDEM_CORE_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/src/*.cpp)
+add_library(drumdem_core STATIC ${DRUMDEM_CORE_SOURCES})
+target_include_directories(drumdem_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
+target_link_libraries(drumdem_core PUBLIC Eigen3::Eigen Boost::headers OpenMP::OpenMP_CXX)
+target_compile_options(drumdem_core PRIVATE -Wall -Wextra -O3)
+if(DRUMDEM_NATIVE_ARCH)
+  target_compile_options(drumdem_core PUBLIC -march=native)
+endif()
+# Bit-for-bit reproducibility: no contraction into FMA that could differ between code paths.
+target_compile_options(drumdem_core PUBLIC -ffp-contract=off)
+
+file(GLOB DRUMDEM_BINDING_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bindings/*.cpp)
+pybind11_add_module(_drumdem ${DRUMDEM_BINDING_SOURCES})
+target_link_libraries(_drumdem PRIVATE drumdem_core)
+# The module lands inside the Python package so `import drumdem._drumdem` works in place.
+set_target_properties(_drumdem PROPERTIES
+  LIBRARY_OUTPUT_DIRECTORY ${PROJECT_SOURCE_DIR}/python/drumdem)

@@ -1,0 +1,99 @@
+#pragma once
+// The paper's contact law (SPEC §3), written once and used by every contact: grain–grain,
+// grain–cylinder and grain–end-plate. A wall is a body of infinite mass and infinite radius
+// (paper: "mimics a flat surface"), so it only changes the contact point and the partner's
+// velocity there, not the law.
+//
+// Sign conventions for a contact seen from body i:
+//   n       unit normal from i towards its partner,
+//   delta   overlap > 0,
+//   vrel    velocity of i's material point at the contact minus the partner's,
+//           rotations included (v_i + ω_i × (r_i n) − v_partner(c)),
+//   vn      = vrel·n = dδ/dt (approach rate).
+// Every formula is written so that the partner's view (n → −n, vrel → −vrel) gives exactly
+// the negated force in IEEE arithmetic: each grain can then gather its own forces from a
+// full neighbour list with no atomics, Newton's third law holds bit for bit and the result
+// does not depend on the thread count.
+#include <cmath>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>  // cross products
+
+namespace drumdem {
+
+using Vec3 = Eigen::Vector3d;
+
+/// Constants of one pair kind (grain–grain) or one wall (SI units).
+struct ContactParams {
+    double kn = 4e4;              ///< normal spring k_n [N/m]
+    double gammaN = 0.5;          ///< normal dashpot γ_n [kg/s] (a force per velocity, not ×m_eff)
+    double gammaT = 5.0;          ///< tangential regularization γ_t [kg/s]
+    double mu = 0.3;              ///< Coulomb friction coefficient μ
+    double kt = 2.0 / 7.0 * 4e4;  ///< tangential spring k_t [N/m] (spring–slider law only)
+};
+
+/// Which tangential law (SPEC §3). The paper's is the default.
+enum class TangentialLaw {
+    RegularizedCoulomb = 0,  ///< history-free F_t = −min(γ_t|v_t|, μF_n) v_t/|v_t|
+    SpringSlider = 1,        ///< Cundall–Strack: spring k_t with history, capped at μF_n
+};
+
+/// Normal force magnitude, positive when repulsive: F_n = k_n δ + γ_n δ̇ (SPEC §3),
+/// clipped at zero when `clip` (never attractive, as in LAMMPS, MercuryDPM and YADE).
+inline double normalForce(const ContactParams& p, double delta, double vn, bool clip) {
+    const double fn = p.kn * delta + p.gammaN * vn;
+    return (clip && fn < 0.0) ? 0.0 : fn;
+}
+
+/// Regularized Coulomb (the paper's tangential law), history-free:
+/// F_t = −min(γ_t |v_t|, μ F_n) v_t/|v_t| with v_t the tangential part of vrel.
+/// The Coulomb cap uses max(F_n, 0): with clipping off an attractive normal force must not
+/// turn friction into propulsion.
+inline Vec3 regularizedCoulomb(const ContactParams& p, const Vec3& vt, double fn) {
+    const double vt2 = vt.squaredNorm();
+    const double cap = p.mu * (fn > 0.0 ? fn : 0.0);
+    const double viscous = p.gammaT * p.gammaT * vt2;
+    if (viscous <= cap * cap) return -p.gammaT * vt;  // below the cap: viscous regime
+    return (-cap / std::sqrt(vt2)) * vt;              // sliding: exactly μF_n against v_t
+}
+
+/// Cundall–Strack spring–slider (SPEC §3, second law; the closest stock-YADE law).
+/// `xi` is the stored tangential spring elongation of this contact, as seen from body i.
+/// It is first turned into the current tangent plane (keeping its length, as LAMMPS does
+/// with its shear history), then stretched by v_t dt; the force −k_t ξ is capped at μF_n,
+/// and at the cap the spring is shortened to match (slip). No tangential dashpot.
+inline Vec3 springSlider(const ContactParams& p, const Vec3& n, const Vec3& vt, double fn,
+                         double dt, Vec3& xi) {
+    const double len2 = xi.squaredNorm();
+    if (len2 > 0.0) {
+        Vec3 proj = xi - xi.dot(n) * n;
+        const double plen2 = proj.squaredNorm();
+        xi = plen2 > 0.0 ? Vec3(proj * std::sqrt(len2 / plen2)) : Vec3::Zero();
+    }
+    xi += vt * dt;
+    Vec3 ft = -p.kt * xi;
+    const double cap = p.mu * (fn > 0.0 ? fn : 0.0);
+    const double f2 = ft.squaredNorm();
+    if (f2 > cap * cap) {
+        ft *= cap / std::sqrt(f2);
+        xi = ft / (-p.kt);
+    }
+    return ft;
+}
+
+/// Contact damping ratio ζ = γ_n / (2 sqrt(k_n m_eff)) (SPEC §3).
+inline double dampingRatio(const ContactParams& p, double mEff) {
+    return p.gammaN / (2.0 * std::sqrt(p.kn * mEff));
+}
+/// Analytic restitution of the unclipped linear spring–dashpot: e_n = exp(−πζ/sqrt(1−ζ²)).
+inline double restitutionNoClip(const ContactParams& p, double mEff) {
+    const double z = dampingRatio(p, mEff);
+    return std::exp(-M_PI * z / std::sqrt(1.0 - z * z));
+}
+/// Contact duration t_c = π / sqrt(k_n/m_eff (1 − ζ²)) (SPEC §5).
+inline double contactTime(const ContactParams& p, double mEff) {
+    const double z = dampingRatio(p, mEff);
+    return M_PI / std::sqrt(p.kn / mEff * (1.0 - z * z));
+}
+
+}  // namespace drumdem

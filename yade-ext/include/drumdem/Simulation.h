@@ -1,0 +1,155 @@
+#pragma once
+// Soft-sphere DEM of a rotating drum (SPEC §2–§6): the engine behind `./drumdem run`.
+//
+// One time step is this ordered list (velocity Verlet, SPEC §5):
+//   1. kick      v += F/m dt/2,  ω += T/I dt/2
+//   2. drift     x += v dt       (z wrapped when the drum is axially periodic)
+//   3. collide   rebuild the Verlet list if a grain moved more than skin/2 since the last
+//                build (grains are then re-sorted by cell, for memory locality)
+//   4. interact  gravity + grain–grain contacts (full list: each grain gathers its own) +
+//                analytic walls (cylinder, end plates) moving at Ω ẑ × c
+//   5. kick      v += F/m dt/2,  ω += T/I dt/2
+//   6. drum      t += dt, drum angle += Ω dt
+// Forces in step 4 use the half-step velocities, as LAMMPS' fix nve/sphere does.
+#include <cstdint>
+#include <map>
+#include <string>
+#include <vector>
+
+#include "drumdem/ContactLaw.h"
+
+namespace drumdem {
+
+/// Grain kinds: the bidisperse mixture of SPEC §2.
+enum GrainKind : std::uint8_t { Large = 0, Small = 1 };
+/// Walls, in the order of SimParams::wall.
+enum WallId { Cylinder = 0, PlateBottom = 1, PlateTop = 2 };
+
+/// Everything the engine needs; the Python config resolves its TOML into this.
+struct SimParams {
+    double radius = 0.16;    ///< drum radius R [m]
+    double length = 0.04;    ///< drum length L [m] (the period when axially periodic)
+    double omega = 0.0;      ///< drum rotation rate Ω [rad/s], counter-clockwise seen from +z
+    bool cylinder = true;    ///< the cylinder wall is present
+    bool plates = true;      ///< the two end plates z = 0 and z = L are present
+    bool periodic = false;   ///< axially periodic along z with period L (no plates)
+    double gx = 0.0, gy = -9.81, gz = 0.0;  ///< gravity [m/s²]
+    double density = 596.83;  ///< grain solid density ρ_s [kg/m³]
+    ContactParams grain[3];   ///< pair kinds: 0 large–large, 1 large–small, 2 small–small
+    ContactParams wall[3];    ///< per wall: cylinder, plate z=0, plate z=L
+    bool clip = true;         ///< normal force never attractive
+    TangentialLaw tangential = TangentialLaw::RegularizedCoulomb;
+    double dt = 2e-6;         ///< time step [s]
+    double skin = 0.0008;     ///< Verlet skin [m]
+    bool blockRotations = false;  ///< ω held at zero (validation checks)
+    int threads = 1;          ///< OpenMP threads
+};
+
+/// Diagnostics of the current state.
+struct Diagnostics {
+    double time = 0.0;
+    std::int64_t steps = 0;
+    std::size_t numParticles = 0;
+    double kineticEnergy = 0.0;       ///< translational + rotational [J]
+    double translationalEnergy = 0.0; ///< [J]
+    double rotationalEnergy = 0.0;    ///< [J]
+    double elasticEnergy = 0.0;       ///< Σ ½ k_n δ² over contacts, walls included [J]
+    double gravityEnergy = 0.0;       ///< Σ −m g·x [J]
+    std::size_t grainContacts = 0;    ///< grain–grain contacts (each pair once)
+    std::size_t wallContacts = 0;
+    double maxOverlap = 0.0;          ///< largest overlap now [m]
+    double maxOverlapSeen = 0.0;      ///< largest overlap since the last reset [m]
+    std::size_t outside = 0;          ///< grain centres outside the drum
+    std::int64_t rebuilds = 0;        ///< Verlet list builds so far
+    double momentum[3] = {0, 0, 0};   ///< Σ m v [kg m/s]
+};
+
+class Simulation {
+public:
+    explicit Simulation(const SimParams& params);
+
+    // --- set-up -------------------------------------------------------------------
+    /// Appends grains (positions [m], radii [m], kinds, velocities [m/s]); returns first id.
+    std::int64_t addParticles(const std::vector<double>& xyz, const std::vector<double>& radius,
+                              const std::vector<std::uint8_t>& kind,
+                              const std::vector<double>& vel = {});
+    /// Random sequential insertion (SPEC §6 step 2) of grains with the given radii/kinds, in
+    /// order, at random non-overlapping positions inside the drum (gap ≥ `gap` [m] to every
+    /// grain and wall), seeded. Stops at the first grain that finds no place in
+    /// `maxAttempts` tries; returns how many were inserted.
+    std::size_t insertRandom(const std::vector<double>& radius, const std::vector<std::uint8_t>& kind,
+                             std::uint64_t seed, std::size_t maxAttempts, double gap);
+
+    const SimParams& params() const { return p_; }
+    /// Replace the parameters (e.g. start the rotation, switch friction). Geometry changes
+    /// force a neighbour-list rebuild.
+    void setParams(const SimParams& params);
+
+    // --- time stepping ----------------------------------------------------------------
+    void step(std::int64_t n = 1);
+    /// Advances by round(t/dt) steps.
+    std::int64_t advance(double t);
+
+    // --- state, in internal (cell-sorted) order; `ids()` maps to insertion order ----------
+    std::size_t size() const { return r_.size(); }
+    double time() const { return time_; }
+    double angle() const { return angle_; }
+    std::int64_t steps() const { return steps_; }
+
+    std::vector<double> r_, m_, invM_, invI_;
+    std::vector<double> x_, y_, z_, vx_, vy_, vz_, wx_, wy_, wz_, fx_, fy_, fz_, tx_, ty_, tz_;
+    std::vector<std::uint8_t> kind_;
+    std::vector<std::int64_t> id_;
+
+    Diagnostics diagnostics();
+    void resetMaxOverlapSeen() { maxOverlapSeen_ = 0.0; }
+    /// Number of grain–grain contacts found by the Verlet list, as (i<j) pairs of ids: for
+    /// the brute-force comparison test.
+    std::vector<std::int64_t> contactPairs();
+
+    // --- checkpoint: the whole dynamical state, enough to continue bit for bit ----------
+    std::map<std::string, std::vector<double>> saveState() const;
+    void loadState(const std::map<std::string, std::vector<double>>& state);
+
+    /// Forces the next step to rebuild (and re-sort) first.
+    void requestRebuild() { rebuildPending_ = true; }
+
+private:
+    void rebuild();              // sort by cell, then build the list from the new positions
+    void sortByCell();
+    void buildNeighbourList();   // from the reference positions x0_
+    void computeForces();
+    void kick(double h);
+    bool needRebuild();
+    void setupGrid(const std::vector<double>& xs, const std::vector<double>& ys,
+                   const std::vector<double>& zs);
+    int cellOf(double x, double y, double z) const;
+    double cutoffMax() const;
+    void resizeHistory();
+    void permute(const std::vector<std::size_t>& order);
+
+    SimParams p_;
+    double time_ = 0.0, angle_ = 0.0;
+    std::int64_t steps_ = 0, rebuilds_ = 0, nextId_ = 0;
+    bool rebuildPending_ = true, forcesValid_ = false;
+    double maxOverlapSeen_ = 0.0;
+
+    // Verlet list (full: j appears in i's list and i in j's), fixed stride maxNbr_.
+    std::vector<double> x0_, y0_, z0_;
+    std::vector<std::int32_t> nbr_;
+    std::vector<std::int32_t> nnbr_;
+    int maxNbr_ = 24;
+    // spring–slider history: per list slot (stride maxNbr_) and per grain per wall.
+    std::vector<Vec3> xi_, xiWall_;
+    // cell grid over the bounding box of the reference positions
+    double gx0_ = 0, gy0_ = 0, gz0_ = 0, cell_ = 1;
+    int ncx_ = 1, ncy_ = 1, ncz_ = 1;
+    std::vector<std::int32_t> cellStart_;
+};
+
+/// Mass of a sphere [kg].
+inline double sphereMass(double density, double radius) {
+    return density * 4.0 / 3.0 * M_PI * radius * radius * radius;
+}
+
+}  // namespace drumdem

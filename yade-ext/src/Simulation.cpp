@@ -1,0 +1,668 @@
+#include "drumdem/Simulation.h"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <random>
+#include <stdexcept>
+
+namespace drumdem {
+
+namespace {
+
+// Pair-kind index into SimParams::grain: 0 large–large, 1 large–small, 2 small–small.
+inline int pairKind(std::uint8_t a, std::uint8_t b) { return int(a) + int(b); }
+
+// Uniform double in [0, 1) from the top 53 bits: the same sequence on every platform
+// (std::uniform_real_distribution is implementation-defined).
+inline double uniform01(std::mt19937_64& rng) { return double(rng() >> 11) * 0x1.0p-53; }
+
+void checkParams(const SimParams& p) {
+    auto fail = [](const std::string& what) { throw std::invalid_argument(what); };
+    if (!(p.radius > 0)) fail("drum radius must be > 0");
+    if (!(p.length > 0)) fail("drum length must be > 0");
+    if (p.periodic && p.plates) fail("an axially periodic drum has no end plates");
+    if (!(p.dt > 0)) fail("dt must be > 0");
+    if (!(p.skin >= 0)) fail("skin must be >= 0");
+    if (!(p.density > 0)) fail("density must be > 0");
+    if (p.threads < 1) fail("threads must be >= 1");
+    for (const auto* set : {p.grain, p.wall})
+        for (int k = 0; k < 3; ++k) {
+            const ContactParams& c = set[k];
+            if (!(c.kn > 0) || c.gammaN < 0 || c.gammaT < 0 || c.mu < 0 || c.kt < 0)
+                fail("contact constants must satisfy kn > 0 and gamma_n, gamma_t, mu, kt >= 0");
+        }
+}
+
+}  // namespace
+
+Simulation::Simulation(const SimParams& params) : p_(params) { checkParams(p_); }
+
+void Simulation::setParams(const SimParams& params) {
+    checkParams(params);
+    const bool geometry = params.radius != p_.radius || params.length != p_.length ||
+                          params.periodic != p_.periodic || params.skin != p_.skin;
+    p_ = params;
+    if (geometry) rebuildPending_ = true;
+}
+
+double Simulation::cutoffMax() const {
+    const double rmax = r_.empty() ? 0.0 : *std::max_element(r_.begin(), r_.end());
+    return 2.0 * rmax + p_.skin;
+}
+
+std::int64_t Simulation::addParticles(const std::vector<double>& xyz, const std::vector<double>& radius,
+                                      const std::vector<std::uint8_t>& kind,
+                                      const std::vector<double>& vel) {
+    const std::size_t n = radius.size();
+    if (xyz.size() != 3 * n || kind.size() != n || (!vel.empty() && vel.size() != 3 * n))
+        throw std::invalid_argument("addParticles: array sizes do not match");
+    const std::int64_t first = nextId_;
+    for (std::size_t a = 0; a < n; ++a) {
+        if (!(radius[a] > 0)) throw std::invalid_argument("addParticles: radius must be > 0");
+        if (kind[a] > Small) throw std::invalid_argument("addParticles: kind must be 0 or 1");
+        const double m = sphereMass(p_.density, radius[a]);
+        r_.push_back(radius[a]);
+        m_.push_back(m);
+        invM_.push_back(1.0 / m);
+        invI_.push_back(1.0 / (0.4 * m * radius[a] * radius[a]));
+        x_.push_back(xyz[3 * a]);
+        y_.push_back(xyz[3 * a + 1]);
+        z_.push_back(xyz[3 * a + 2]);
+        vx_.push_back(vel.empty() ? 0.0 : vel[3 * a]);
+        vy_.push_back(vel.empty() ? 0.0 : vel[3 * a + 1]);
+        vz_.push_back(vel.empty() ? 0.0 : vel[3 * a + 2]);
+        for (auto* v : {&wx_, &wy_, &wz_, &fx_, &fy_, &fz_, &tx_, &ty_, &tz_}) v->push_back(0.0);
+        kind_.push_back(kind[a]);
+        id_.push_back(nextId_++);
+        for (int w = 0; w < 3; ++w) xiWall_.push_back(Vec3::Zero());
+    }
+    rebuildPending_ = true;
+    forcesValid_ = false;
+    return first;
+}
+
+std::size_t Simulation::insertRandom(const std::vector<double>& radius,
+                                     const std::vector<std::uint8_t>& kind, std::uint64_t seed,
+                                     std::size_t maxAttempts, double gap) {
+    if (kind.size() != radius.size()) throw std::invalid_argument("insertRandom: sizes differ");
+    if (radius.empty()) return 0;
+    const double rmax = std::max(*std::max_element(radius.begin(), radius.end()),
+                                 r_.empty() ? 0.0 : *std::max_element(r_.begin(), r_.end()));
+    // A hash grid of cell 2 rmax + gap over the drum's bounding box: a candidate can only
+    // overlap grains in its own and the 26 neighbouring cells.
+    const double R = p_.radius, L = p_.length;
+    const double c = 2.0 * rmax + gap;
+    const int nx = std::max(1, int(2.0 * R / c)), nz = std::max(1, int(L / c));
+    const double cx = 2.0 * R / nx, cz = L / nz;
+    std::vector<std::vector<std::int32_t>> grid(std::size_t(nx) * nx * nz);
+    auto cellIndex = [&](double x, double y, double z, int& ix, int& iy, int& iz) {
+        ix = std::clamp(int((x + R) / cx), 0, nx - 1);
+        iy = std::clamp(int((y + R) / cx), 0, nx - 1);
+        iz = std::clamp(int(z / cz), 0, nz - 1);
+        return (std::size_t(iz) * nx + iy) * nx + ix;
+    };
+    int ix, iy, iz;
+    for (std::size_t a = 0; a < size(); ++a) grid[cellIndex(x_[a], y_[a], z_[a], ix, iy, iz)].push_back(a);
+
+    std::mt19937_64 rng(seed);
+    std::vector<double> xyz;
+    std::vector<double> placedR;
+    std::vector<std::uint8_t> placedK;
+    std::vector<double> px, py, pz;  // existing + placed, for the overlap test
+    px = x_; py = y_; pz = z_;
+    std::vector<double> pr = r_;
+    const double halfL = 0.5 * L;
+    std::size_t placed = 0;
+    for (std::size_t a = 0; a < radius.size(); ++a) {
+        const double ri = radius[a];
+        const double rhoMax = R - ri - gap;
+        const double zLo = p_.periodic ? 0.0 : ri + gap, zHi = p_.periodic ? L : L - ri - gap;
+        if (rhoMax <= 0 || zHi <= zLo) break;
+        bool ok = false;
+        double x = 0, y = 0, z = 0;
+        for (std::size_t attempt = 0; attempt < maxAttempts && !ok; ++attempt) {
+            // uniform in the disc of radius rhoMax, uniform in z
+            const double rho = rhoMax * std::sqrt(uniform01(rng));
+            const double th = 2.0 * M_PI * uniform01(rng);
+            x = rho * std::cos(th);
+            y = rho * std::sin(th);
+            z = zLo + (zHi - zLo) * uniform01(rng);
+            cellIndex(x, y, z, ix, iy, iz);
+            ok = true;
+            for (int dz = -1; dz <= 1 && ok; ++dz) {
+                int kz = iz + dz;
+                if (p_.periodic) kz = (kz + nz) % nz;
+                else if (kz < 0 || kz >= nz) continue;
+                for (int dy = -1; dy <= 1 && ok; ++dy) {
+                    const int ky = iy + dy;
+                    if (ky < 0 || ky >= nx) continue;
+                    for (int dx = -1; dx <= 1 && ok; ++dx) {
+                        const int kx = ix + dx;
+                        if (kx < 0 || kx >= nx) continue;
+                        for (std::int32_t b : grid[(std::size_t(kz) * nx + ky) * nx + kx]) {
+                            double ddz = pz[b] - z;
+                            if (p_.periodic) {
+                                if (ddz > halfL) ddz -= L;
+                                else if (ddz < -halfL) ddz += L;
+                            }
+                            const double ddx = px[b] - x, ddy = py[b] - y;
+                            const double lim = pr[b] + ri + gap;
+                            if (ddx * ddx + ddy * ddy + ddz * ddz < lim * lim) { ok = false; break; }
+                        }
+                    }
+                }
+            }
+        }
+        if (!ok) break;
+        const std::int32_t b = std::int32_t(px.size());
+        px.push_back(x); py.push_back(y); pz.push_back(z); pr.push_back(ri);
+        grid[cellIndex(x, y, z, ix, iy, iz)].push_back(b);
+        xyz.insert(xyz.end(), {x, y, z});
+        placedR.push_back(ri);
+        placedK.push_back(kind[a]);
+        ++placed;
+    }
+    if (placed) addParticles(xyz, placedR, placedK);
+    return placed;
+}
+
+// ------------------------------------------------------------------------------------
+// Neighbour search: cell grid over the bounding box of the reference positions, cell edge
+// ≥ the largest cutoff 2 r_max + skin, so a Verlet pair is always in adjacent cells.
+
+void Simulation::setupGrid(const std::vector<double>& xs, const std::vector<double>& ys,
+                           const std::vector<double>& zs) {
+    const std::size_t n = xs.size();
+    cell_ = std::max(cutoffMax(), 1e-12);
+    double lo[3] = {0, 0, 0}, hi[3] = {0, 0, 0};
+    if (n) {
+        lo[0] = hi[0] = xs[0]; lo[1] = hi[1] = ys[0]; lo[2] = hi[2] = zs[0];
+        for (std::size_t i = 1; i < n; ++i) {
+            lo[0] = std::min(lo[0], xs[i]); hi[0] = std::max(hi[0], xs[i]);
+            lo[1] = std::min(lo[1], ys[i]); hi[1] = std::max(hi[1], ys[i]);
+            lo[2] = std::min(lo[2], zs[i]); hi[2] = std::max(hi[2], zs[i]);
+        }
+    }
+    // Escaped grains must not blow the grid up: coarsen until cells ≤ 8N + 4096.
+    double c = cell_;
+    auto count = [&](double cc, int k) { return std::max(1, int((hi[k] - lo[k]) / cc) + 1); };
+    for (;;) {
+        ncx_ = count(c, 0);
+        ncy_ = count(c, 1);
+        ncz_ = p_.periodic ? std::max(1, int(p_.length / c)) : count(c, 2);
+        if (double(ncx_) * ncy_ * ncz_ <= 8.0 * n + 4096.0) break;
+        c *= 1.5;
+    }
+    cell_ = c;
+    gx0_ = lo[0]; gy0_ = lo[1];
+    gz0_ = p_.periodic ? 0.0 : lo[2];
+}
+
+int Simulation::cellOf(double x, double y, double z) const {
+    const int cx = std::clamp(int((x - gx0_) / cell_), 0, ncx_ - 1);
+    const int cy = std::clamp(int((y - gy0_) / cell_), 0, ncy_ - 1);
+    const double cz_len = p_.periodic ? p_.length / ncz_ : cell_;
+    const int cz = std::clamp(int((z - gz0_) / cz_len), 0, ncz_ - 1);
+    return (cz * ncy_ + cy) * ncx_ + cx;
+}
+
+void Simulation::permute(const std::vector<std::size_t>& order) {
+    auto apply = [&](auto& v) {
+        using V = std::decay_t<decltype(v)>;
+        V out(v.size());
+        for (std::size_t a = 0; a < order.size(); ++a) out[a] = v[order[a]];
+        v.swap(out);
+    };
+    for (auto* v : {&r_, &m_, &invM_, &invI_, &x_, &y_, &z_, &vx_, &vy_, &vz_, &wx_, &wy_, &wz_,
+                    &fx_, &fy_, &fz_, &tx_, &ty_, &tz_})
+        apply(*v);
+    apply(kind_);
+    apply(id_);
+    std::vector<Vec3> xw(xiWall_.size());
+    for (std::size_t a = 0; a < order.size(); ++a)
+        for (int w = 0; w < 3; ++w) xw[3 * a + w] = xiWall_[3 * order[a] + w];
+    xiWall_.swap(xw);
+}
+
+void Simulation::sortByCell() {
+    const std::size_t n = size();
+    setupGrid(x_, y_, z_);
+    const std::size_t ncell = std::size_t(ncx_) * ncy_ * ncz_;
+    std::vector<std::int32_t> cellOfP(n);
+    std::vector<std::size_t> counts(ncell + 1, 0);
+    for (std::size_t i = 0; i < n; ++i) {
+        cellOfP[i] = cellOf(x_[i], y_[i], z_[i]);
+        ++counts[cellOfP[i] + 1];
+    }
+    std::partial_sum(counts.begin(), counts.end(), counts.begin());
+    std::vector<std::size_t> order(n);
+    for (std::size_t i = 0; i < n; ++i) order[counts[cellOfP[i]]++] = i;  // stable
+    permute(order);
+}
+
+void Simulation::buildNeighbourList() {
+    const std::size_t n = size();
+    setupGrid(x0_, y0_, z0_);
+    const std::size_t ncell = std::size_t(ncx_) * ncy_ * ncz_;
+    // counting sort of particle indices by cell (identity right after sortByCell)
+    std::vector<std::int32_t> cellOfP(n), members(n);
+    cellStart_.assign(ncell + 1, 0);
+    for (std::size_t i = 0; i < n; ++i) {
+        cellOfP[i] = cellOf(x0_[i], y0_[i], z0_[i]);
+        ++cellStart_[cellOfP[i] + 1];
+    }
+    std::partial_sum(cellStart_.begin(), cellStart_.end(), cellStart_.begin());
+    {
+        std::vector<std::int32_t> fill(cellStart_.begin(), cellStart_.end() - 1);
+        for (std::size_t i = 0; i < n; ++i) members[fill[cellOfP[i]]++] = std::int32_t(i);
+    }
+    const bool periodic = p_.periodic;
+    const double L = p_.length, halfL = 0.5 * L, skin = p_.skin;
+    // z offsets to scan: with fewer than 3 cells along a periodic axis, visit each once.
+    std::vector<int> zoff = {-1, 0, 1};
+    if (periodic && ncz_ == 1) zoff = {0};
+    if (periodic && ncz_ == 2) zoff = {0, 1};
+    nnbr_.assign(n, 0);
+    for (;;) {
+        nbr_.assign(n * std::size_t(maxNbr_), 0);
+        int overflow = 0;
+        const int stride = maxNbr_;
+#pragma omp parallel for schedule(static) num_threads(p_.threads) reduction(max : overflow)
+        for (std::size_t i = 0; i < n; ++i) {
+            const int c = cellOfP[i];
+            const int cx = c % ncx_, cy = (c / ncx_) % ncy_, cz = c / (ncx_ * ncy_);
+            int count = 0;
+            for (int dz : zoff) {
+                int kz = cz + dz;
+                if (periodic) kz = (kz + ncz_) % ncz_;
+                else if (kz < 0 || kz >= ncz_) continue;
+                for (int dy = -1; dy <= 1; ++dy) {
+                    const int ky = cy + dy;
+                    if (ky < 0 || ky >= ncy_) continue;
+                    for (int dx = -1; dx <= 1; ++dx) {
+                        const int kx = cx + dx;
+                        if (kx < 0 || kx >= ncx_) continue;
+                        const int k = (kz * ncy_ + ky) * ncx_ + kx;
+                        for (std::int32_t s = cellStart_[k]; s < cellStart_[k + 1]; ++s) {
+                            const std::int32_t j = members[s];
+                            if (std::size_t(j) == i) continue;
+                            double ddz = z0_[j] - z0_[i];
+                            if (periodic) {
+                                if (ddz > halfL) ddz -= L;
+                                else if (ddz < -halfL) ddz += L;
+                            }
+                            const double ddx = x0_[j] - x0_[i], ddy = y0_[j] - y0_[i];
+                            const double lim = r_[i] + r_[j] + skin;
+                            if (ddx * ddx + ddy * ddy + ddz * ddz < lim * lim) {
+                                if (count < stride) nbr_[i * stride + count] = j;
+                                ++count;
+                            }
+                        }
+                    }
+                }
+            }
+            nnbr_[i] = count;
+            overflow = std::max(overflow, count);
+        }
+        if (overflow <= maxNbr_) break;
+        maxNbr_ = overflow + 8;
+    }
+    ++rebuilds_;
+}
+
+void Simulation::rebuild() {
+    const bool history = p_.tangential == TangentialLaw::SpringSlider;
+    // Spring–slider history survives the re-sort: remember it by (grain id, partner id).
+    std::vector<std::int64_t> oldId, oldNbrId;
+    std::vector<std::int32_t> oldCount;
+    std::vector<Vec3> oldXi;
+    const int oldStride = maxNbr_;
+    if (history && !nbr_.empty() && nnbr_.size() == size()) {
+        oldId = id_;
+        oldCount = nnbr_;
+        oldNbrId.resize(nbr_.size());
+        for (std::size_t s = 0; s < nbr_.size(); ++s) oldNbrId[s] = oldId[nbr_[s]];
+        oldXi = xi_;
+    }
+    sortByCell();
+    x0_ = x_; y0_ = y_; z0_ = z_;
+    buildNeighbourList();
+    if (history) {
+        xi_.assign(nbr_.size(), Vec3::Zero());
+        if (!oldId.empty()) {
+            std::vector<std::int32_t> oldIndexOfId(nextId_, -1);
+            for (std::size_t a = 0; a < oldId.size(); ++a) oldIndexOfId[oldId[a]] = std::int32_t(a);
+            const std::size_t n = size();
+#pragma omp parallel for schedule(static) num_threads(p_.threads)
+            for (std::size_t i = 0; i < n; ++i) {
+                const std::int32_t oi = oldIndexOfId[id_[i]];
+                if (oi < 0) continue;  // a grain inserted since the last build
+                for (int k = 0; k < nnbr_[i]; ++k) {
+                    const std::int64_t jid = id_[nbr_[i * maxNbr_ + k]];
+                    for (int q = 0; q < oldCount[oi]; ++q)
+                        if (oldNbrId[std::size_t(oi) * oldStride + q] == jid) {
+                            xi_[i * maxNbr_ + k] = oldXi[std::size_t(oi) * oldStride + q];
+                            break;
+                        }
+                }
+            }
+        }
+    } else {
+        xi_.clear();
+    }
+    rebuildPending_ = false;
+}
+
+bool Simulation::needRebuild() {
+    if (rebuildPending_ || x0_.size() != size()) return true;
+    const std::size_t n = size();
+    double worst = 0.0;
+#pragma omp parallel for schedule(static) num_threads(p_.threads) reduction(max : worst)
+    for (std::size_t i = 0; i < n; ++i) {
+        const double dx = x_[i] - x0_[i], dy = y_[i] - y0_[i], dz = z_[i] - z0_[i];
+        worst = std::max(worst, dx * dx + dy * dy + dz * dz);
+    }
+    const double half = 0.5 * p_.skin;
+    return worst >= half * half;
+}
+
+// ------------------------------------------------------------------------------------
+// Forces (SPEC §3, §4). Each grain gathers its own contacts from the full list.
+
+void Simulation::computeForces() {
+    const std::size_t n = size();
+    const bool periodic = p_.periodic, clip = p_.clip;
+    const bool slider = p_.tangential == TangentialLaw::SpringSlider;
+    const double L = p_.length, halfL = 0.5 * L, R = p_.radius, W = p_.omega, dt = p_.dt;
+    const int stride = maxNbr_;
+    double worst = 0.0;
+#pragma omp parallel for schedule(static) num_threads(p_.threads) reduction(max : worst)
+    for (std::size_t i = 0; i < n; ++i) {
+        const Vec3 pi(x_[i], y_[i], z_[i]);
+        const Vec3 vi(vx_[i], vy_[i], vz_[i]);
+        const Vec3 wi(wx_[i], wy_[i], wz_[i]);
+        const double ri = r_[i], mi = m_[i];
+        const std::uint8_t ki = kind_[i];
+        Vec3 f(mi * p_.gx, mi * p_.gy, mi * p_.gz);
+        Vec3 t = Vec3::Zero();
+        const std::int32_t* list = &nbr_[i * stride];
+        for (int k = 0; k < nnbr_[i]; ++k) {
+            const std::int32_t j = list[k];
+            double dz = z_[j] - pi.z();
+            if (periodic) {
+                if (dz > halfL) dz -= L;
+                else if (dz < -halfL) dz += L;
+            }
+            const double dx = x_[j] - pi.x(), dy = y_[j] - pi.y();
+            const double d2 = dx * dx + dy * dy + dz * dz;
+            const double rj = r_[j], rs = ri + rj;
+            if (d2 >= rs * rs) {
+                if (slider) xi_[i * stride + k].setZero();  // contact lost: history reset
+                continue;
+            }
+            const double dist = std::sqrt(d2);
+            const double inv = 1.0 / dist;
+            const Vec3 nrm(dx * inv, dy * inv, dz * inv);
+            const double delta = rs - dist;
+            const Vec3 vj(vx_[j], vy_[j], vz_[j]);
+            const Vec3 wj(wx_[j], wy_[j], wz_[j]);
+            // contact-point velocities: v_i + ω_i × (r_i n) and v_j + ω_j × (−r_j n)
+            const Vec3 vrel = (vi - vj) + (ri * wi + rj * wj).cross(nrm);
+            const double vn = vrel.dot(nrm);
+            const ContactParams& cp = p_.grain[pairKind(ki, kind_[j])];
+            const double fn = normalForce(cp, delta, vn, clip);
+            const Vec3 vt = vrel - vn * nrm;
+            const Vec3 ft = slider ? springSlider(cp, nrm, vt, fn, dt, xi_[i * stride + k])
+                                   : regularizedCoulomb(cp, vt, fn);
+            f += -fn * nrm + ft;
+            t += (ri * nrm).cross(ft);
+            worst = std::max(worst, delta);
+        }
+        // Walls: infinite mass and radius, moving rigidly at Ω ẑ × c (SPEC §4).
+        auto wall = [&](int w, const Vec3& nrm, double delta) {
+            const Vec3 c = pi + (ri - delta) * nrm;  // the wall's material point
+            const Vec3 vw(-W * c.y(), W * c.x(), 0.0);
+            const Vec3 vrel = vi + (ri * wi).cross(nrm) - vw;
+            const double vn = vrel.dot(nrm);
+            const ContactParams& cp = p_.wall[w];
+            const double fn = normalForce(cp, delta, vn, clip);
+            const Vec3 vt = vrel - vn * nrm;
+            const Vec3 ft = slider ? springSlider(cp, nrm, vt, fn, dt, xiWall_[3 * i + w])
+                                   : regularizedCoulomb(cp, vt, fn);
+            f += -fn * nrm + ft;
+            t += (ri * nrm).cross(ft);
+            worst = std::max(worst, delta);
+        };
+        if (p_.cylinder) {
+            const double rho2 = pi.x() * pi.x() + pi.y() * pi.y();
+            const double lim = R - ri;
+            if (rho2 > lim * lim && rho2 > 0.0) {
+                const double rho = std::sqrt(rho2);
+                wall(Cylinder, Vec3(pi.x() / rho, pi.y() / rho, 0.0), rho - lim);
+            } else if (slider) {
+                xiWall_[3 * i + Cylinder].setZero();
+            }
+        }
+        if (p_.plates) {
+            if (pi.z() < ri) wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
+            else if (slider) xiWall_[3 * i + PlateBottom].setZero();
+            if (pi.z() > L - ri) wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
+            else if (slider) xiWall_[3 * i + PlateTop].setZero();
+        }
+        fx_[i] = f.x(); fy_[i] = f.y(); fz_[i] = f.z();
+        tx_[i] = t.x(); ty_[i] = t.y(); tz_[i] = t.z();
+    }
+    maxOverlapSeen_ = std::max(maxOverlapSeen_, worst);
+}
+
+void Simulation::kick(double h) {
+    const std::size_t n = size();
+    const bool rot = !p_.blockRotations;
+#pragma omp parallel for schedule(static) num_threads(p_.threads)
+    for (std::size_t i = 0; i < n; ++i) {
+        const double a = h * invM_[i];
+        vx_[i] += a * fx_[i]; vy_[i] += a * fy_[i]; vz_[i] += a * fz_[i];
+        if (rot) {
+            const double b = h * invI_[i];
+            wx_[i] += b * tx_[i]; wy_[i] += b * ty_[i]; wz_[i] += b * tz_[i];
+        } else {
+            wx_[i] = wy_[i] = wz_[i] = 0.0;
+        }
+    }
+}
+
+void Simulation::step(std::int64_t nsteps) {
+    if (!forcesValid_) {
+        if (needRebuild()) rebuild();
+        computeForces();
+        forcesValid_ = true;
+    }
+    const double dt = p_.dt, L = p_.length;
+    const bool periodic = p_.periodic;
+    for (std::int64_t s = 0; s < nsteps; ++s) {
+        kick(0.5 * dt);
+        const std::size_t n = size();
+#pragma omp parallel for schedule(static) num_threads(p_.threads)
+        for (std::size_t i = 0; i < n; ++i) {
+            x_[i] += dt * vx_[i];
+            y_[i] += dt * vy_[i];
+            z_[i] += dt * vz_[i];
+            if (periodic && (z_[i] < 0.0 || z_[i] >= L)) z_[i] -= L * std::floor(z_[i] / L);
+        }
+        if (needRebuild()) rebuild();
+        computeForces();
+        kick(0.5 * dt);
+        time_ += dt;
+        angle_ += p_.omega * dt;
+        ++steps_;
+    }
+}
+
+std::int64_t Simulation::advance(double t) {
+    const std::int64_t n = std::llround(t / p_.dt);
+    if (n > 0) step(n);
+    return n;
+}
+
+// ------------------------------------------------------------------------------------
+// Diagnostics. Sums are taken in fixed blocks and added in block order, so they do not
+// depend on the thread count either (the settling criterion reads them).
+
+Diagnostics Simulation::diagnostics() {
+    if (needRebuild()) { rebuild(); forcesValid_ = false; }
+    if (!forcesValid_) { computeForces(); forcesValid_ = true; }
+    Diagnostics d;
+    const std::size_t n = size();
+    d.time = time_;
+    d.steps = steps_;
+    d.numParticles = n;
+    d.rebuilds = rebuilds_;
+    d.maxOverlapSeen = maxOverlapSeen_;
+    const double R = p_.radius, L = p_.length, halfL = 0.5 * L;
+    for (std::size_t i = 0; i < n; ++i) {
+        const double v2 = vx_[i] * vx_[i] + vy_[i] * vy_[i] + vz_[i] * vz_[i];
+        const double w2 = wx_[i] * wx_[i] + wy_[i] * wy_[i] + wz_[i] * wz_[i];
+        d.translationalEnergy += 0.5 * m_[i] * v2;
+        d.rotationalEnergy += 0.5 * w2 / invI_[i];
+        d.gravityEnergy -= m_[i] * (p_.gx * x_[i] + p_.gy * y_[i] + p_.gz * z_[i]);
+        d.momentum[0] += m_[i] * vx_[i];
+        d.momentum[1] += m_[i] * vy_[i];
+        d.momentum[2] += m_[i] * vz_[i];
+        const double rho2 = x_[i] * x_[i] + y_[i] * y_[i];
+        if ((p_.cylinder && rho2 > R * R) || (p_.plates && (z_[i] < 0 || z_[i] > L))) ++d.outside;
+        for (int k = 0; k < nnbr_[i]; ++k) {
+            const std::int32_t j = nbr_[i * maxNbr_ + k];
+            if (std::size_t(j) < i) continue;
+            double dz = z_[j] - z_[i];
+            if (p_.periodic) {
+                if (dz > halfL) dz -= L;
+                else if (dz < -halfL) dz += L;
+            }
+            const double dx = x_[j] - x_[i], dy = y_[j] - y_[i];
+            const double rs = r_[i] + r_[j];
+            const double d2 = dx * dx + dy * dy + dz * dz;
+            if (d2 < rs * rs) {
+                const double delta = rs - std::sqrt(d2);
+                d.elasticEnergy += 0.5 * p_.grain[pairKind(kind_[i], kind_[j])].kn * delta * delta;
+                d.maxOverlap = std::max(d.maxOverlap, delta);
+                ++d.grainContacts;
+            }
+        }
+        auto wall = [&](int w, double delta) {
+            if (delta <= 0) return;
+            d.elasticEnergy += 0.5 * p_.wall[w].kn * delta * delta;
+            d.maxOverlap = std::max(d.maxOverlap, delta);
+            ++d.wallContacts;
+        };
+        if (p_.cylinder) wall(Cylinder, std::sqrt(rho2) + r_[i] - R);
+        if (p_.plates) {
+            wall(PlateBottom, r_[i] - z_[i]);
+            wall(PlateTop, z_[i] + r_[i] - L);
+        }
+    }
+    d.kineticEnergy = d.translationalEnergy + d.rotationalEnergy;
+    return d;
+}
+
+std::vector<std::int64_t> Simulation::contactPairs() {
+    if (needRebuild()) { rebuild(); forcesValid_ = false; }
+    std::vector<std::int64_t> out;
+    const double L = p_.length, halfL = 0.5 * L;
+    for (std::size_t i = 0; i < size(); ++i)
+        for (int k = 0; k < nnbr_[i]; ++k) {
+            const std::int32_t j = nbr_[i * maxNbr_ + k];
+            double dz = z_[j] - z_[i];
+            if (p_.periodic) {
+                if (dz > halfL) dz -= L;
+                else if (dz < -halfL) dz += L;
+            }
+            const double dx = x_[j] - x_[i], dy = y_[j] - y_[i];
+            const double rs = r_[i] + r_[j];
+            if (dx * dx + dy * dy + dz * dz < rs * rs && id_[i] < id_[j]) {
+                out.push_back(id_[i]);
+                out.push_back(id_[j]);
+            }
+        }
+    return out;
+}
+
+// ------------------------------------------------------------------------------------
+// Checkpoints: the internal order, the reference positions of the last list build, forces
+// and history are all saved, so a restored run rebuilds the identical list and continues
+// bit for bit.
+
+std::map<std::string, std::vector<double>> Simulation::saveState() const {
+    std::map<std::string, std::vector<double>> s;
+    s["x"] = x_; s["y"] = y_; s["z"] = z_;
+    s["vx"] = vx_; s["vy"] = vy_; s["vz"] = vz_;
+    s["wx"] = wx_; s["wy"] = wy_; s["wz"] = wz_;
+    s["fx"] = fx_; s["fy"] = fy_; s["fz"] = fz_;
+    s["tx"] = tx_; s["ty"] = ty_; s["tz"] = tz_;
+    s["r"] = r_;
+    s["x0"] = x0_; s["y0"] = y0_; s["z0"] = z0_;
+    s["kind"].assign(kind_.begin(), kind_.end());
+    s["id"].assign(id_.begin(), id_.end());
+    s["scalars"] = {time_, angle_, double(steps_), double(rebuilds_), double(nextId_), maxOverlapSeen_,
+                    double(maxNbr_), forcesValid_ ? 1.0 : 0.0, rebuildPending_ ? 1.0 : 0.0};
+    auto flat = [](const std::vector<Vec3>& v) {
+        std::vector<double> o(3 * v.size());
+        for (std::size_t a = 0; a < v.size(); ++a)
+            for (int c = 0; c < 3; ++c) o[3 * a + c] = v[a][c];
+        return o;
+    };
+    s["xi"] = flat(xi_);
+    s["xi_wall"] = flat(xiWall_);
+    return s;
+}
+
+void Simulation::loadState(const std::map<std::string, std::vector<double>>& s) {
+    auto get = [&](const char* k) -> const std::vector<double>& {
+        auto it = s.find(k);
+        if (it == s.end()) throw std::invalid_argument(std::string("checkpoint lacks '") + k + "'");
+        return it->second;
+    };
+    x_ = get("x"); y_ = get("y"); z_ = get("z");
+    vx_ = get("vx"); vy_ = get("vy"); vz_ = get("vz");
+    wx_ = get("wx"); wy_ = get("wy"); wz_ = get("wz");
+    fx_ = get("fx"); fy_ = get("fy"); fz_ = get("fz");
+    tx_ = get("tx"); ty_ = get("ty"); tz_ = get("tz");
+    r_ = get("r");
+    x0_ = get("x0"); y0_ = get("y0"); z0_ = get("z0");
+    const auto& kd = get("kind");
+    kind_.assign(kd.size(), 0);
+    for (std::size_t a = 0; a < kd.size(); ++a) kind_[a] = std::uint8_t(kd[a]);
+    const auto& idd = get("id");
+    id_.assign(idd.size(), 0);
+    for (std::size_t a = 0; a < idd.size(); ++a) id_[a] = std::int64_t(idd[a]);
+    const std::size_t n = r_.size();
+    m_.resize(n); invM_.resize(n); invI_.resize(n);
+    for (std::size_t a = 0; a < n; ++a) {
+        m_[a] = sphereMass(p_.density, r_[a]);
+        invM_[a] = 1.0 / m_[a];
+        invI_[a] = 1.0 / (0.4 * m_[a] * r_[a] * r_[a]);
+    }
+    const auto& sc = get("scalars");
+    time_ = sc[0]; angle_ = sc[1]; steps_ = std::int64_t(sc[2]); rebuilds_ = std::int64_t(sc[3]);
+    nextId_ = std::int64_t(sc[4]); maxOverlapSeen_ = sc[5]; maxNbr_ = int(sc[6]);
+    forcesValid_ = sc[7] != 0.0;
+    rebuildPending_ = sc[8] != 0.0;
+    auto unflat = [](const std::vector<double>& o) {
+        std::vector<Vec3> v(o.size() / 3);
+        for (std::size_t a = 0; a < v.size(); ++a) v[a] = Vec3(o[3 * a], o[3 * a + 1], o[3 * a + 2]);
+        return v;
+    };
+    xiWall_ = unflat(get("xi_wall"));
+    if (x0_.size() == n && n > 0) {
+        const std::int64_t keep = rebuilds_;
+        buildNeighbourList();  // same reference positions and order: the same list
+        rebuilds_ = keep;
+    }
+    xi_ = unflat(get("xi"));
+    if (p_.tangential == TangentialLaw::SpringSlider && xi_.size() != nbr_.size())
+        xi_.assign(nbr_.size(), Vec3::Zero());
+}
+
+}  // namespace drumdem
