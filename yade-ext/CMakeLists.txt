@@ -13,6 +13,7 @@ target_compile_options(drumdem_core PUBLIC -ffp-contract=off)
 file(GLOB DRUMDEM_BINDING_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bindings/*.cpp)
 pybind11_add_module(_drumdem ${DRUMDEM_BINDING_SOURCES})
 target_link_libraries(_drumdem PRIVATE drumdem_core)
-# The module lands inside the Python package so `import drumdem._drumdem` works in place.
-set_target_properties(_drumdem PROPERTIES
-  LIBRARY_OUTPUT_DIRECTORY ${PROJECT_SOURCE_DIR}/python/drumdem)
+# The module lands inside the Python package so `import drumdem._drumdem` works in place
+# (a profiling build can put it elsewhere).
+set(DRUMDEM_MODULE_DIR ${PROJECT_SOURCE_DIR}/python/drumdem CACHE PATH "where _drumdem*.so goes")
+set_target_properties(_drumdem PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${DRUMDEM_MODULE_DIR})

@@ -174,6 +174,7 @@ void export_Simulation(py::module_& m) {
                  o["max_overlap_seen"] = d.maxOverlapSeen;
                  o["outside"] = d.outside;
                  o["rebuilds"] = d.rebuilds;
+                 o["list_entries"] = d.listEntries;
                  o["momentum"] = std::vector<double>(d.momentum, d.momentum + 3);
                  return o;
              })

@@ -265,11 +265,11 @@ void Simulation::buildNeighbourList() {
     std::vector<int> zoff = {-1, 0, 1};
     if (periodic && ncz_ == 1) zoff = {0};
     if (periodic && ncz_ == 2) zoff = {0, 1};
-    nnbr_.assign(n, 0);
+    std::vector<std::int32_t> rows, counts(n, 0);
     for (;;) {
-        nbr_.assign(n * std::size_t(maxNbr_), 0);
-        int overflow = 0;
         const int stride = maxNbr_;
+        rows.assign(n * std::size_t(stride), 0);
+        int overflow = 0;
 #pragma omp parallel for schedule(static) num_threads(p_.threads) reduction(max : overflow)
         for (std::size_t i = 0; i < n; ++i) {
             const int c = cellOfP[i];
@@ -288,7 +288,7 @@ void Simulation::buildNeighbourList() {
                         const int k = (kz * ncy_ + ky) * ncx_ + kx;
                         for (std::int32_t s = cellStart_[k]; s < cellStart_[k + 1]; ++s) {
                             const std::int32_t j = members[s];
-                            if (std::size_t(j) == i) continue;
+                            if (std::size_t(j) <= i) continue;  // half list: each pair once
                             double ddz = z0_[j] - z0_[i];
                             if (periodic) {
                                 if (ddz > halfL) ddz -= L;
@@ -297,19 +297,42 @@ void Simulation::buildNeighbourList() {
                             const double ddx = x0_[j] - x0_[i], ddy = y0_[j] - y0_[i];
                             const double lim = r_[i] + r_[j] + skin;
                             if (ddx * ddx + ddy * ddy + ddz * ddz < lim * lim) {
-                                if (count < stride) nbr_[i * stride + count] = j;
+                                if (count < stride) rows[i * stride + count] = j;
                                 ++count;
                             }
                         }
                     }
                 }
             }
-            nnbr_[i] = count;
+            // partners in index order: the pair pass then walks memory forwards
+            std::sort(&rows[i * stride], &rows[i * stride] + std::min(count, stride));
+            counts[i] = count;
             overflow = std::max(overflow, count);
         }
         if (overflow <= maxNbr_) break;
-        maxNbr_ = overflow + 8;
+        maxNbr_ = overflow + 4;
     }
+    // compact into CSR, then the transpose (incoming slots, in row order: deterministic)
+    nbrStart_.assign(n + 1, 0);
+    for (std::size_t i = 0; i < n; ++i) nbrStart_[i + 1] = nbrStart_[i] + counts[i];
+    nbr_.resize(nbrStart_[n]);
+    inStart_.assign(n + 1, 0);
+    for (std::size_t i = 0; i < n; ++i)
+        for (int k = 0; k < counts[i]; ++k) {
+            nbr_[nbrStart_[i] + k] = rows[i * maxNbr_ + k];
+            ++inStart_[rows[i * maxNbr_ + k] + 1];
+        }
+    std::partial_sum(inStart_.begin(), inStart_.end(), inStart_.begin());
+    inSlot_.resize(nbr_.size());
+    {
+        std::vector<std::int32_t> fill(inStart_.begin(), inStart_.end() - 1);
+        for (std::size_t s = 0; s < nbr_.size(); ++s) {
+            // slot s belongs to the row i with nbrStart_[i] <= s < nbrStart_[i+1]
+            inSlot_[fill[nbr_[s]]++] = std::int32_t(s);
+        }
+    }
+    pairF_.assign(nbr_.size(), Vec3::Zero());
+    pairC_.assign(nbr_.size(), Vec3::Zero());
     ++rebuilds_;
 }
 
@@ -317,12 +340,11 @@ void Simulation::rebuild() {
     const bool history = p_.tangential == TangentialLaw::SpringSlider;
     // Spring–slider history survives the re-sort: remember it by (grain id, partner id).
     std::vector<std::int64_t> oldId, oldNbrId;
-    std::vector<std::int32_t> oldCount;
+    std::vector<std::int32_t> oldStart;
     std::vector<Vec3> oldXi;
-    const int oldStride = maxNbr_;
-    if (history && !nbr_.empty() && nnbr_.size() == size()) {
+    if (history && nbrStart_.size() == size() + 1 && xi_.size() == nbr_.size()) {
         oldId = id_;
-        oldCount = nnbr_;
+        oldStart = nbrStart_;
         oldNbrId.resize(nbr_.size());
         for (std::size_t s = 0; s < nbr_.size(); ++s) oldNbrId[s] = oldId[nbr_[s]];
         oldXi = xi_;
@@ -335,18 +357,20 @@ void Simulation::rebuild() {
         if (!oldId.empty()) {
             std::vector<std::int32_t> oldIndexOfId(nextId_, -1);
             for (std::size_t a = 0; a < oldId.size(); ++a) oldIndexOfId[oldId[a]] = std::int32_t(a);
+            auto find = [&](std::int32_t row, std::int64_t partner, Vec3& out) {
+                if (row < 0) return false;
+                for (std::int32_t q = oldStart[row]; q < oldStart[row + 1]; ++q)
+                    if (oldNbrId[q] == partner) { out = oldXi[q]; return true; }
+                return false;
+            };
             const std::size_t n = size();
 #pragma omp parallel for schedule(static) num_threads(p_.threads)
             for (std::size_t i = 0; i < n; ++i) {
-                const std::int32_t oi = oldIndexOfId[id_[i]];
-                if (oi < 0) continue;  // a grain inserted since the last build
-                for (int k = 0; k < nnbr_[i]; ++k) {
-                    const std::int64_t jid = id_[nbr_[i * maxNbr_ + k]];
-                    for (int q = 0; q < oldCount[oi]; ++q)
-                        if (oldNbrId[std::size_t(oi) * oldStride + q] == jid) {
-                            xi_[i * maxNbr_ + k] = oldXi[std::size_t(oi) * oldStride + q];
-                            break;
-                        }
+                for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) {
+                    const std::int32_t j = nbr_[s];
+                    Vec3 v;
+                    if (find(oldIndexOfId[id_[i]], id_[j], v)) xi_[s] = v;
+                    else if (find(oldIndexOfId[id_[j]], id_[i], v)) xi_[s] = -v;  // seen from j
                 }
             }
         }
@@ -372,54 +396,109 @@ bool Simulation::needRebuild() {
 // ------------------------------------------------------------------------------------
 // Forces (SPEC §3, §4). Each grain gathers its own contacts from the full list.
 
-void Simulation::computeForces() {
+void Simulation::packState() {
     const std::size_t n = size();
-    const bool periodic = p_.periodic, clip = p_.clip;
-    const bool slider = p_.tangential == TangentialLaw::SpringSlider;
-    const double L = p_.length, halfL = 0.5 * L, R = p_.radius, W = p_.omega, dt = p_.dt;
-    const int stride = maxNbr_;
-    double worst = 0.0;
-#pragma omp parallel for schedule(static) num_threads(p_.threads) reduction(max : worst)
+    packPos_.resize(n);
+    packMot_.resize(n);
+#pragma omp parallel for schedule(static) num_threads(p_.threads)
     for (std::size_t i = 0; i < n; ++i) {
-        const Vec3 pi(x_[i], y_[i], z_[i]);
-        const Vec3 vi(vx_[i], vy_[i], vz_[i]);
-        const Vec3 wi(wx_[i], wy_[i], wz_[i]);
-        const double ri = r_[i], mi = m_[i];
-        const std::uint8_t ki = kind_[i];
-        Vec3 f(mi * p_.gx, mi * p_.gy, mi * p_.gz);
+        packPos_[i] = PosRad{x_[i], y_[i], z_[i], r_[i]};
+        packMot_[i] = Motion{vx_[i], vy_[i], vz_[i], double(kind_[i]), wx_[i], wy_[i], wz_[i], 0.0};
+    }
+}
+
+void Simulation::computeForces(bool packed) {
+    if (!packed) packState();
+    const bool slider = p_.tangential == TangentialLaw::SpringSlider;
+    if (p_.periodic) slider ? computeForcesImpl<true, true>() : computeForcesImpl<true, false>();
+    else slider ? computeForcesImpl<false, true>() : computeForcesImpl<false, false>();
+}
+
+// The hot loop. Everything it reads is copied to locals or read through restrict pointers
+// so the compiler need not reload parameters after every force store; the two run-time
+// switches that change the loop body (axial periodicity, tangential law) are template
+// parameters.
+template <bool Periodic, bool Slider>
+void Simulation::computeForcesImpl() {
+    const std::size_t n = size();
+    const bool clip = p_.clip, cylinder = p_.cylinder, plates = p_.plates;
+    const double L = p_.length, halfL = 0.5 * L, R = p_.radius, W = p_.omega, dt = p_.dt;
+    const double gx = p_.gx, gy = p_.gy, gz = p_.gz;
+    const ContactParams grainP[3] = {p_.grain[0], p_.grain[1], p_.grain[2]};
+    const ContactParams wallP[3] = {p_.wall[0], p_.wall[1], p_.wall[2]};
+    const PosRad* __restrict P = packPos_.data();
+    const Motion* __restrict M = packMot_.data();
+    const double* __restrict MASS = m_.data();
+    const std::int32_t* __restrict START = nbrStart_.data();
+    const std::int32_t* __restrict NBR = nbr_.data();
+    const std::int32_t* __restrict INSTART = inStart_.data();
+    const std::int32_t* __restrict INSLOT = inSlot_.data();
+    Vec3* __restrict PF = pairF_.data();
+    Vec3* __restrict PC = pairC_.data();
+    double* __restrict FX = fx_.data();
+    double* __restrict FY = fy_.data();
+    double* __restrict FZ = fz_.data();
+    double* __restrict TX = tx_.data();
+    double* __restrict TY = ty_.data();
+    double* __restrict TZ = tz_.data();
+    Vec3* __restrict XI = Slider ? xi_.data() : nullptr;
+    Vec3* __restrict XIW = Slider ? xiWall_.data() : nullptr;
+    double worst = 0.0;
+#pragma omp parallel num_threads(p_.threads) reduction(max : worst)
+    {
+    // Pass 1: every pair of row i (partners j > i) once, its force stored per slot and
+    // added to i; then i's walls.
+#pragma omp for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+        const Vec3 pi(P[i].x, P[i].y, P[i].z);
+        const Vec3 vi(M[i].vx, M[i].vy, M[i].vz);
+        const Vec3 wi(M[i].wx, M[i].wy, M[i].wz);
+        const double ri = P[i].r, mi = MASS[i];
+        const int ki = int(M[i].kind);
+        Vec3 f(mi * gx, mi * gy, mi * gz);
         Vec3 t = Vec3::Zero();
-        const std::int32_t* list = &nbr_[i * stride];
-        for (int k = 0; k < nnbr_[i]; ++k) {
-            const std::int32_t j = list[k];
-            double dz = z_[j] - pi.z();
-            if (periodic) {
+        double deepest = 0.0;
+        const std::int32_t end = START[i + 1];
+        for (std::int32_t s = START[i]; s < end; ++s) {
+            const std::int32_t j = NBR[s];
+            const PosRad& pj = P[j];
+            double dz = pj.z - pi.z();
+            if constexpr (Periodic) {
                 if (dz > halfL) dz -= L;
                 else if (dz < -halfL) dz += L;
             }
-            const double dx = x_[j] - pi.x(), dy = y_[j] - pi.y();
+            const double dx = pj.x - pi.x(), dy = pj.y - pi.y();
             const double d2 = dx * dx + dy * dy + dz * dz;
-            const double rj = r_[j], rs = ri + rj;
+            const double rj = pj.r, rs = ri + rj;
             if (d2 >= rs * rs) {
-                if (slider) xi_[i * stride + k].setZero();  // contact lost: history reset
+                PF[s].setZero();
+                PC[s].setZero();
+                if constexpr (Slider) XI[s].setZero();  // contact lost: history reset
                 continue;
             }
             const double dist = std::sqrt(d2);
             const double inv = 1.0 / dist;
             const Vec3 nrm(dx * inv, dy * inv, dz * inv);
             const double delta = rs - dist;
-            const Vec3 vj(vx_[j], vy_[j], vz_[j]);
-            const Vec3 wj(wx_[j], wy_[j], wz_[j]);
+            const Motion& mj = M[j];
+            const Vec3 vj(mj.vx, mj.vy, mj.vz);
+            const Vec3 wj(mj.wx, mj.wy, mj.wz);
             // contact-point velocities: v_i + ω_i × (r_i n) and v_j + ω_j × (−r_j n)
             const Vec3 vrel = (vi - vj) + (ri * wi + rj * wj).cross(nrm);
             const double vn = vrel.dot(nrm);
-            const ContactParams& cp = p_.grain[pairKind(ki, kind_[j])];
+            const ContactParams& cp = grainP[ki + int(mj.kind)];
             const double fn = normalForce(cp, delta, vn, clip);
             const Vec3 vt = vrel - vn * nrm;
-            const Vec3 ft = slider ? springSlider(cp, nrm, vt, fn, dt, xi_[i * stride + k])
-                                   : regularizedCoulomb(cp, vt, fn);
-            f += -fn * nrm + ft;
-            t += (ri * nrm).cross(ft);
-            worst = std::max(worst, delta);
+            Vec3 ft;
+            if constexpr (Slider) ft = springSlider(cp, nrm, vt, fn, dt, XI[s]);
+            else ft = regularizedCoulomb(cp, vt, fn);
+            const Vec3 fi = -fn * nrm + ft;  // on i; −fi on j
+            const Vec3 c = nrm.cross(ft);     // torques: r_i c on i, r_j c on j
+            PF[s] = fi;
+            PC[s] = c;
+            f += fi;
+            t += ri * c;
+            deepest = std::max(deepest, delta);
         }
         // Walls: infinite mass and radius, moving rigidly at Ω ẑ × c (SPEC §4).
         auto wall = [&](int w, const Vec3& nrm, double delta) {
@@ -427,33 +506,51 @@ void Simulation::computeForces() {
             const Vec3 vw(-W * c.y(), W * c.x(), 0.0);
             const Vec3 vrel = vi + (ri * wi).cross(nrm) - vw;
             const double vn = vrel.dot(nrm);
-            const ContactParams& cp = p_.wall[w];
+            const ContactParams& cp = wallP[w];
             const double fn = normalForce(cp, delta, vn, clip);
             const Vec3 vt = vrel - vn * nrm;
-            const Vec3 ft = slider ? springSlider(cp, nrm, vt, fn, dt, xiWall_[3 * i + w])
-                                   : regularizedCoulomb(cp, vt, fn);
+            Vec3 ft;
+            if constexpr (Slider) ft = springSlider(cp, nrm, vt, fn, dt, XIW[3 * i + w]);
+            else ft = regularizedCoulomb(cp, vt, fn);
             f += -fn * nrm + ft;
-            t += (ri * nrm).cross(ft);
-            worst = std::max(worst, delta);
+            t += ri * nrm.cross(ft);
+            deepest = std::max(deepest, delta);
         };
-        if (p_.cylinder) {
+        if (cylinder) {
             const double rho2 = pi.x() * pi.x() + pi.y() * pi.y();
             const double lim = R - ri;
             if (rho2 > lim * lim && rho2 > 0.0) {
                 const double rho = std::sqrt(rho2);
                 wall(Cylinder, Vec3(pi.x() / rho, pi.y() / rho, 0.0), rho - lim);
-            } else if (slider) {
-                xiWall_[3 * i + Cylinder].setZero();
+            } else if constexpr (Slider) {
+                XIW[3 * i + Cylinder].setZero();
             }
         }
-        if (p_.plates) {
+        if (plates) {
             if (pi.z() < ri) wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
-            else if (slider) xiWall_[3 * i + PlateBottom].setZero();
+            else if constexpr (Slider) XIW[3 * i + PlateBottom].setZero();
             if (pi.z() > L - ri) wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
-            else if (slider) xiWall_[3 * i + PlateTop].setZero();
+            else if constexpr (Slider) XIW[3 * i + PlateTop].setZero();
         }
-        fx_[i] = f.x(); fy_[i] = f.y(); fz_[i] = f.z();
-        tx_[i] = t.x(); ty_[i] = t.y(); tz_[i] = t.z();
+        FX[i] = f.x(); FY[i] = f.y(); FZ[i] = f.z();
+        TX[i] = t.x(); TY[i] = t.y(); TZ[i] = t.z();
+        worst = std::max(worst, deepest);
+    }
+    // Pass 2: each grain adds the pairs that name it as partner, in slot order.
+#pragma omp for schedule(static)
+    for (std::size_t j = 0; j < n; ++j) {
+        const std::int32_t end = INSTART[j + 1];
+        if (INSTART[j] == end) continue;
+        Vec3 f = Vec3::Zero(), c = Vec3::Zero();
+        for (std::int32_t q = INSTART[j]; q < end; ++q) {
+            const std::int32_t s = INSLOT[q];
+            f += PF[s];
+            c += PC[s];
+        }
+        const double rj = P[j].r;
+        FX[j] -= f.x(); FY[j] -= f.y(); FZ[j] -= f.z();
+        TX[j] += rj * c.x(); TY[j] += rj * c.y(); TZ[j] += rj * c.z();
+    }
     }
     maxOverlapSeen_ = std::max(maxOverlapSeen_, worst);
 }
@@ -480,25 +577,50 @@ void Simulation::step(std::int64_t nsteps) {
         computeForces();
         forcesValid_ = true;
     }
-    const double dt = p_.dt, L = p_.length;
-    const bool periodic = p_.periodic;
+    const double dt = p_.dt;
+    bool packed = false;
     for (std::int64_t s = 0; s < nsteps; ++s) {
-        kick(0.5 * dt);
-        const std::size_t n = size();
-#pragma omp parallel for schedule(static) num_threads(p_.threads)
-        for (std::size_t i = 0; i < n; ++i) {
-            x_[i] += dt * vx_[i];
-            y_[i] += dt * vy_[i];
-            z_[i] += dt * vz_[i];
-            if (periodic && (z_[i] < 0.0 || z_[i] >= L)) z_[i] -= L * std::floor(z_[i] / L);
-        }
-        if (needRebuild()) rebuild();
-        computeForces();
+        if (kickDrift(0.5 * dt)) rebuild();
+        else packed = true;
+        computeForces(packed);
+        packed = false;
         kick(0.5 * dt);
         time_ += dt;
         angle_ += p_.omega * dt;
         ++steps_;
     }
+}
+
+// Steps 1–2 fused in one pass: kick, drift, wrap, refresh the packed copies and find the
+// largest displacement since the last list build. Returns whether a rebuild is due.
+bool Simulation::kickDrift(double h) {
+    const std::size_t n = size();
+    const double dt = p_.dt, L = p_.length;
+    const bool periodic = p_.periodic, rot = !p_.blockRotations;
+    packPos_.resize(n);
+    packMot_.resize(n);
+    double worst = 0.0;
+#pragma omp parallel for schedule(static) num_threads(p_.threads) reduction(max : worst)
+    for (std::size_t i = 0; i < n; ++i) {
+        const double a = h * invM_[i];
+        vx_[i] += a * fx_[i]; vy_[i] += a * fy_[i]; vz_[i] += a * fz_[i];
+        if (rot) {
+            const double b = h * invI_[i];
+            wx_[i] += b * tx_[i]; wy_[i] += b * ty_[i]; wz_[i] += b * tz_[i];
+        } else {
+            wx_[i] = wy_[i] = wz_[i] = 0.0;
+        }
+        x_[i] += dt * vx_[i];
+        y_[i] += dt * vy_[i];
+        z_[i] += dt * vz_[i];
+        if (periodic && (z_[i] < 0.0 || z_[i] >= L)) z_[i] -= L * std::floor(z_[i] / L);
+        packPos_[i] = PosRad{x_[i], y_[i], z_[i], r_[i]};
+        packMot_[i] = Motion{vx_[i], vy_[i], vz_[i], double(kind_[i]), wx_[i], wy_[i], wz_[i], 0.0};
+        const double dx = x_[i] - x0_[i], dy = y_[i] - y0_[i], dz = z_[i] - z0_[i];
+        worst = std::max(worst, dx * dx + dy * dy + dz * dz);
+    }
+    const double half = 0.5 * p_.skin;
+    return rebuildPending_ || x0_.size() != n || worst >= half * half;
 }
 
 std::int64_t Simulation::advance(double t) {
@@ -520,6 +642,7 @@ Diagnostics Simulation::diagnostics() {
     d.steps = steps_;
     d.numParticles = n;
     d.rebuilds = rebuilds_;
+    d.listEntries = nbr_.size();
     d.maxOverlapSeen = maxOverlapSeen_;
     const double R = p_.radius, L = p_.length, halfL = 0.5 * L;
     for (std::size_t i = 0; i < n; ++i) {
@@ -533,9 +656,8 @@ Diagnostics Simulation::diagnostics() {
         d.momentum[2] += m_[i] * vz_[i];
         const double rho2 = x_[i] * x_[i] + y_[i] * y_[i];
         if ((p_.cylinder && rho2 > R * R) || (p_.plates && (z_[i] < 0 || z_[i] > L))) ++d.outside;
-        for (int k = 0; k < nnbr_[i]; ++k) {
-            const std::int32_t j = nbr_[i * maxNbr_ + k];
-            if (std::size_t(j) < i) continue;
+        for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) {
+            const std::int32_t j = nbr_[s];
             double dz = z_[j] - z_[i];
             if (p_.periodic) {
                 if (dz > halfL) dz -= L;
@@ -572,8 +694,8 @@ std::vector<std::int64_t> Simulation::contactPairs() {
     std::vector<std::int64_t> out;
     const double L = p_.length, halfL = 0.5 * L;
     for (std::size_t i = 0; i < size(); ++i)
-        for (int k = 0; k < nnbr_[i]; ++k) {
-            const std::int32_t j = nbr_[i * maxNbr_ + k];
+        for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) {
+            const std::int32_t j = nbr_[s];
             double dz = z_[j] - z_[i];
             if (p_.periodic) {
                 if (dz > halfL) dz -= L;
@@ -581,9 +703,9 @@ std::vector<std::int64_t> Simulation::contactPairs() {
             }
             const double dx = x_[j] - x_[i], dy = y_[j] - y_[i];
             const double rs = r_[i] + r_[j];
-            if (dx * dx + dy * dy + dz * dz < rs * rs && id_[i] < id_[j]) {
-                out.push_back(id_[i]);
-                out.push_back(id_[j]);
+            if (dx * dx + dy * dy + dz * dz < rs * rs) {
+                out.push_back(std::min(id_[i], id_[j]));
+                out.push_back(std::max(id_[i], id_[j]));
             }
         }
     return out;

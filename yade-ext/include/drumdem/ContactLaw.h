@@ -16,12 +16,37 @@
 // does not depend on the thread count.
 #include <cmath>
 
-#include <Eigen/Core>
-#include <Eigen/Geometry>  // cross products
-
 namespace drumdem {
 
-using Vec3 = Eigen::Vector3d;
+/// A plain 3-vector of doubles. The contact kernel is scalar code the compiler schedules
+/// freely; Eigen's 2-wide packets on 3-vectors cost shuffles here (measured: slower).
+struct Vec3 {
+    double v[3];
+    Vec3() = default;
+    constexpr Vec3(double a, double b, double c) : v{a, b, c} {}
+    static constexpr Vec3 Zero() { return Vec3(0.0, 0.0, 0.0); }
+    double x() const { return v[0]; }
+    double y() const { return v[1]; }
+    double z() const { return v[2]; }
+    double operator[](int k) const { return v[k]; }
+    double& operator[](int k) { return v[k]; }
+    void setZero() { v[0] = v[1] = v[2] = 0.0; }
+    double dot(const Vec3& o) const { return v[0] * o.v[0] + v[1] * o.v[1] + v[2] * o.v[2]; }
+    double squaredNorm() const { return dot(*this); }
+    Vec3 cross(const Vec3& o) const {
+        return Vec3(v[1] * o.v[2] - v[2] * o.v[1], v[2] * o.v[0] - v[0] * o.v[2],
+                    v[0] * o.v[1] - v[1] * o.v[0]);
+    }
+    Vec3& operator+=(const Vec3& o) { v[0] += o.v[0]; v[1] += o.v[1]; v[2] += o.v[2]; return *this; }
+    Vec3& operator-=(const Vec3& o) { v[0] -= o.v[0]; v[1] -= o.v[1]; v[2] -= o.v[2]; return *this; }
+    Vec3& operator*=(double a) { v[0] *= a; v[1] *= a; v[2] *= a; return *this; }
+};
+inline Vec3 operator+(const Vec3& a, const Vec3& b) { return Vec3(a[0] + b[0], a[1] + b[1], a[2] + b[2]); }
+inline Vec3 operator-(const Vec3& a, const Vec3& b) { return Vec3(a[0] - b[0], a[1] - b[1], a[2] - b[2]); }
+inline Vec3 operator-(const Vec3& a) { return Vec3(-a[0], -a[1], -a[2]); }
+inline Vec3 operator*(double s, const Vec3& a) { return Vec3(s * a[0], s * a[1], s * a[2]); }
+inline Vec3 operator*(const Vec3& a, double s) { return Vec3(a[0] * s, a[1] * s, a[2] * s); }
+inline Vec3 operator/(const Vec3& a, double s) { return Vec3(a[0] / s, a[1] / s, a[2] / s); }
 
 /// Constants of one pair kind (grain–grain) or one wall (SI units).
 struct ContactParams {

@@ -6,8 +6,10 @@
 //   2. drift     x += v dt       (z wrapped when the drum is axially periodic)
 //   3. collide   rebuild the Verlet list if a grain moved more than skin/2 since the last
 //                build (grains are then re-sorted by cell, for memory locality)
-//   4. interact  gravity + grain–grain contacts (full list: each grain gathers its own) +
-//                analytic walls (cylinder, end plates) moving at Ω ẑ × c
+//   4. interact  gravity + grain–grain contacts + analytic walls (cylinder, end plates)
+//                moving at Ω ẑ × c. Each pair of the half list is evaluated once into a
+//                per-pair buffer; every grain then adds its incoming pairs in a fixed
+//                order: no atomics, and the same sums whatever the thread count
 //   5. kick      v += F/m dt/2,  ω += T/I dt/2
 //   6. drum      t += dt, drum angle += Ω dt
 // Forces in step 4 use the half-step velocities, as LAMMPS' fix nve/sphere does.
@@ -61,6 +63,7 @@ struct Diagnostics {
     double maxOverlapSeen = 0.0;      ///< largest overlap since the last reset [m]
     std::size_t outside = 0;          ///< grain centres outside the drum
     std::int64_t rebuilds = 0;        ///< Verlet list builds so far
+    std::size_t listEntries = 0;      ///< entries in the (full) Verlet list
     double momentum[3] = {0, 0, 0};   ///< Σ m v [kg m/s]
 };
 
@@ -118,7 +121,10 @@ private:
     void rebuild();              // sort by cell, then build the list from the new positions
     void sortByCell();
     void buildNeighbourList();   // from the reference positions x0_
-    void computeForces();
+    void computeForces(bool packed = false);  // packed: packPos_/packMot_ are current
+    bool kickDrift(double h);
+    template <bool Periodic, bool Slider>
+    void computeForcesImpl();
     void kick(double h);
     bool needRebuild();
     void setupGrid(const std::vector<double>& xs, const std::vector<double>& ys,
@@ -134,12 +140,21 @@ private:
     bool rebuildPending_ = true, forcesValid_ = false;
     double maxOverlapSeen_ = 0.0;
 
-    // Verlet list (full: j appears in i's list and i in j's), fixed stride maxNbr_.
+    // Half Verlet list in CSR form: row i holds the partners j > i (slots nbrStart_[i] ..
+    // nbrStart_[i+1]); inStart_/inSlot_ is its transpose (the slots naming j as partner).
     std::vector<double> x0_, y0_, z0_;
-    std::vector<std::int32_t> nbr_;
-    std::vector<std::int32_t> nnbr_;
-    int maxNbr_ = 24;
-    // spring–slider history: per list slot (stride maxNbr_) and per grain per wall.
+    std::vector<std::int32_t> nbrStart_, nbr_, inStart_, inSlot_;
+    int maxNbr_ = 16;  // row capacity while building
+    // Packed copies of what the pair pass reads of a partner (two cache lines per grain
+    // instead of eleven arrays), refreshed before every force evaluation.
+    struct alignas(32) PosRad { double x, y, z, r; };
+    struct alignas(64) Motion { double vx, vy, vz, kind, wx, wy, wz, pad; };
+    std::vector<PosRad> packPos_;
+    std::vector<Motion> packMot_;
+    void packState();
+    // Per-slot results of the pair pass: the force on the row grain and n × F_t.
+    std::vector<Vec3> pairF_, pairC_;
+    // spring–slider history: per slot (as seen from the row grain) and per grain per wall.
     std::vector<Vec3> xi_, xiWall_;
     // cell grid over the bounding box of the reference positions
     double gx0_ = 0, gy0_ = 0, gz0_ = 0, cell_ = 1;

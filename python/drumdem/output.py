@@ -1,0 +1,362 @@
+"""Writers of a run folder (SPEC §7, §11): profile and flow CSVs, ParaView snapshots, pictures.
+
+Every writer is atomic: it writes a temporary file in the destination's directory
+(``.<name>.<random>.tmp``), flushes and fsyncs it, then ``os.replace``s it onto the final
+name (and fsyncs the directory where the platform allows). A reader therefore sees either
+no file, the previous complete file or the new complete file, never a half-written one; on
+an error the temporary file is removed.
+
+Conventions: lengths in metres unless the column says ``_over_R``/``_over_L``; velocities in
+m/s; NaN (written ``nan``) where a bin or cell is empty; CSVs are plain (one header line,
+no comments).
+"""
+from __future__ import annotations
+
+import base64
+import contextlib
+import io
+import math
+import os
+import tempfile
+import xml.sax.saxutils as _sax
+
+import numpy as np
+
+__all__ = ["atomic_open", "PROFILE_CSV_COLUMNS", "SURFACE_XZ_CSV_COLUMNS", "FLOW_CSV_COLUMNS",
+           "LAYER_CSV_COLUMNS", "write_profile_csv", "write_surface_xz_csv", "write_flow_csv",
+           "write_vtu", "write_drum_vtu", "write_pvd", "side_view_png", "profile_png"]
+
+PROFILE_CSV_COLUMNS = ("x_over_R", "y_over_R", "y_std_over_R", "n_samples",
+                       "side_y_over_R", "side_y_std_over_R", "side_n_samples")
+SURFACE_XZ_CSV_COLUMNS = ("x_over_R", "z_over_L", "y_over_R", "y_std_over_R", "n_samples")
+FLOW_CSV_COLUMNS = ("x_over_R", "y_over_R", "vx", "vy", "vx_std", "vy_std", "count",
+                    "solid_fraction")
+LAYER_CSV_COLUMNS = ("x_over_R", "y_surf_over_R", "phi", "tan_phi", "h", "h_over_L",
+                     "shear_rate", "surface_velocity")
+
+
+# --------------------------------------------------------------------------------------------
+@contextlib.contextmanager
+def atomic_open(path, mode="w", **kwargs):
+    """Open a temporary file next to ``path`` for writing; on a clean exit flush, fsync and
+    ``os.replace`` it onto ``path``; on an exception delete it. mode 'w' (text, UTF-8,
+    newline='\\n' unless given) or 'wb'."""
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
+                               suffix=".tmp")
+    try:
+        if "b" in mode:
+            f = os.fdopen(fd, mode)
+        else:
+            kwargs.setdefault("encoding", "utf-8")
+            kwargs.setdefault("newline", "\n")
+            f = os.fdopen(fd, mode, **kwargs)
+        with f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    with contextlib.suppress(OSError):  # make the rename itself durable (POSIX)
+        dfd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+
+
+def _num(v):
+    v = float(v)
+    if math.isnan(v):
+        return "nan"
+    return format(v, ".10g")
+
+
+def _write_rows(path, columns, rows):
+    with atomic_open(path) as f:
+        f.write(",".join(columns) + "\n")
+        for row in rows:
+            f.write(",".join(_num(v) if not isinstance(v, (int, np.integer)) else str(int(v))
+                             for v in row) + "\n")
+
+
+# --------------------------------------------------------------------------------------------
+def write_profile_csv(path, profile):
+    """The free-surface profile, columns exactly PROFILE_CSV_COLUMNS (SPEC §7):
+    x/R (bin centre), the slice profile y/R, its std/R over samples and sample count, then
+    the side-view profile the same way. ``profile``: a computed
+    :class:`drumdem.measure.FreeSurfaceProfile`. NaN where a bin is empty."""
+    R = profile.R
+    x, y, s, n = profile.x / R, profile.y / R, profile.y_std / R, profile.n
+    sy, ss, sn = profile.side_y / R, profile.side_y_std / R, profile.side_n
+    _write_rows(path, PROFILE_CSV_COLUMNS,
+                zip(x, y, s, (int(v) for v in n), sy, ss, (int(v) for v in sn)))
+
+
+def write_surface_xz_csv(path, profile):
+    """The axially resolved surface y_surf(x, z), long format, one row per (bin, slice),
+    columns SURFACE_XZ_CSV_COLUMNS (x/R, z/L of the slice centre, mean y/R, std/R, count)."""
+    R, L = profile.R, profile.L
+    x, z = profile.x / R, profile.z / L
+    y, s, n = profile.y_xz / R, profile.y_xz_std / R, profile.n_xz
+    rows = ((x[i], z[j], y[i, j], s[i, j], int(n[i, j]))
+            for i in range(x.size) for j in range(z.size))
+    _write_rows(path, SURFACE_XZ_CSV_COLUMNS, rows)
+
+
+def write_flow_csv(path, field, derived=None, layer_path=None):
+    """The averaged velocity field, one row per cell: FLOW_CSV_COLUMNS (cell centre x/R,
+    y/R, mean vx, vy [m/s], their std (ddof = 1), grain-samples, solid fraction).
+
+    With ``derived`` (a :class:`drumdem.measure.FlowingLayer`), also the per-x flow
+    quantities in a second file (default: ``<stem>_layer.csv`` beside ``path``), columns
+    LAYER_CSV_COLUMNS: x/R, y_surf/R, φ [rad], tan φ, h [m], h/L, shear rate [1/s],
+    surface velocity [m/s]. Returns the list of paths written."""
+    R = field.R
+    xs, ys = field.x / R, field.y / R
+    vx, vy, sx, sy = field.vx, field.vy, field.vx_std, field.vy_std
+    cnt, phi = field.count, field.solid_fraction
+    rows = ((xs[i], ys[j], vx[j, i], vy[j, i], sx[j, i], sy[j, i], int(cnt[j, i]), phi[j, i])
+            for j in range(ys.size) for i in range(xs.size))
+    _write_rows(path, FLOW_CSV_COLUMNS, rows)
+    written = [os.fspath(path)]
+    if derived is not None:
+        if layer_path is None:
+            stem, ext = os.path.splitext(os.fspath(path))
+            layer_path = stem + "_layer" + (ext or ".csv")
+        d = derived
+        _write_rows(layer_path, LAYER_CSV_COLUMNS,
+                    zip(d.x / R, d.y_surf / R, d.phi, d.tan_phi, d.h, d.h_over_L,
+                        d.shear_rate, d.surface_velocity))
+        written.append(os.fspath(layer_path))
+    return written
+
+
+# --------------------------------------------------------------------------------------------
+# VTK XML (UnstructuredGrid, PolyData-free): ParaView opens these directly.
+_VTK_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float32",
+              np.dtype(np.int32): "Int32", np.dtype(np.int64): "Int64",
+              np.dtype(np.uint8): "UInt8"}
+VTK_VERTEX, VTK_POLYGON, VTK_QUAD = 1, 7, 9
+
+
+def _data_array(name, data, binary, components=1):
+    data = np.ascontiguousarray(data)
+    if data.dtype.byteorder == ">":
+        data = data.astype(data.dtype.newbyteorder("<"))
+    vtype = _VTK_TYPES[np.dtype(data.dtype.type)]
+    head = (f'<DataArray type="{vtype}" Name="{_sax.escape(name)}" '
+            f'NumberOfComponents="{components}" format="{"binary" if binary else "ascii"}">')
+    if binary:
+        # inline binary, uncompressed: base64 of (UInt32 byte count + raw little-endian data)
+        raw = data.tobytes()
+        body = base64.b64encode(np.uint32(len(raw)).tobytes() + raw).decode("ascii")
+    else:
+        flat = data.reshape(-1)
+        if data.dtype.kind == "f":
+            body = " ".join(_num(v) for v in flat)
+        else:
+            body = " ".join(str(int(v)) for v in flat)
+    return f"{head}\n{body}\n</DataArray>\n"
+
+
+def _vtu_document(points, cells_conn, cells_offsets, cells_types, point_data, cell_data,
+                  binary):
+    out = io.StringIO()
+    out.write('<?xml version="1.0"?>\n')
+    out.write('<VTKFile type="UnstructuredGrid" version="0.1" byte_order="LittleEndian">\n'
+              '<UnstructuredGrid>\n')
+    out.write(f'<Piece NumberOfPoints="{len(points)}" NumberOfCells="{len(cells_types)}">\n')
+    out.write("<PointData>\n")
+    for name, arr in point_data:
+        arr = np.asarray(arr)
+        out.write(_data_array(name, arr, binary, arr.shape[1] if arr.ndim == 2 else 1))
+    out.write("</PointData>\n<CellData>\n")
+    for name, arr in cell_data:
+        out.write(_data_array(name, np.asarray(arr), binary))
+    out.write("</CellData>\n<Points>\n")
+    out.write(_data_array("Points", np.asarray(points, np.float64), binary, 3))
+    out.write("</Points>\n<Cells>\n")
+    out.write(_data_array("connectivity", np.asarray(cells_conn, np.int64), binary))
+    out.write(_data_array("offsets", np.asarray(cells_offsets, np.int64), binary))
+    out.write(_data_array("types", np.asarray(cells_types, np.uint8), binary))
+    out.write("</Cells>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n")
+    return out.getvalue()
+
+
+def write_vtu(path, positions, radii, velocities, kinds=None, ids=None, *, binary=True):
+    """A grain snapshot for ParaView: VTK XML UnstructuredGrid of vertices, one per grain.
+
+    Binary arrays are uncompressed inline base64 with a UInt32 byte-count header (the
+    version 0.1 default). Point data: radius [m], diameter [m], velocity [m/s], speed [m/s],
+    kind (Int32), id (Int64). In ParaView: Glyph filter, Glyph Type Sphere, Scale Array
+    "diameter", Scale Factor 1 (the default sphere glyph has radius 0.5, i.e. diameter 1), colour
+    by speed.
+    binary: inline base64 (default) or ASCII. kinds, ids default to 0 and 0..N−1."""
+    p = np.ascontiguousarray(positions, np.float64)
+    n = p.shape[0]
+    if p.shape != (n, 3):
+        raise ValueError(f"positions: expected shape (N, 3), got {p.shape}")
+    r = np.ascontiguousarray(radii, np.float64).reshape(n)
+    v = np.ascontiguousarray(velocities, np.float64).reshape(n, 3)
+    kinds = np.zeros(n, np.int32) if kinds is None else np.asarray(kinds).astype(np.int32).reshape(n)
+    ids = np.arange(n, dtype=np.int64) if ids is None else np.asarray(ids).astype(np.int64).reshape(n)
+    doc = _vtu_document(p, np.arange(n), np.arange(1, n + 1), np.full(n, VTK_VERTEX, np.uint8),
+                        [("radius", r), ("diameter", 2 * r), ("velocity", v),
+                         ("speed", np.sqrt((v * v).sum(axis=1))), ("kind", kinds), ("id", ids)],
+                        [], binary)
+    with atomic_open(path) as f:
+        f.write(doc)
+
+
+def write_drum_vtu(path, R, L, angle=0.0, n_segments=128, *, plates=True, binary=True):
+    """The drum for ParaView: the cylinder r = R, 0 ≤ z ≤ L as ``n_segments`` quads and (with
+    plates) the end plates z = 0 and z = L as two polygons, all rotated by the drum angle
+    [rad] about z. Cell data ``part``: 0 cylinder, 1 plate z = 0, 2 plate z = L. Point data
+    ``theta0``: the material angle of each vertex (angle − drum angle), so the rotation shows
+    when coloured by it."""
+    n = int(n_segments)
+    if n < 3:
+        raise ValueError(f"n_segments = {n_segments}: must be >= 3")
+    th0 = 2 * np.pi * np.arange(n) / n
+    th = th0 + float(angle)
+    ring = np.column_stack([R * np.cos(th), R * np.sin(th)])
+    pts = np.vstack([np.column_stack([ring, np.zeros(n)]), np.column_stack([ring, np.full(n, L)])])
+    k = np.arange(n)
+    k1 = (k + 1) % n
+    quads = np.column_stack([k, k1, n + k1, n + k]).reshape(-1)
+    conn = [quads]
+    types = [np.full(n, VTK_QUAD, np.uint8)]
+    sizes = [np.full(n, 4)]
+    part = [np.zeros(n, np.int32)]
+    if plates:
+        conn += [k[::-1], n + k]  # outward normals: −z at z = 0, +z at z = L
+        types += [np.array([VTK_POLYGON, VTK_POLYGON], np.uint8)]
+        sizes += [np.array([n, n])]
+        part += [np.array([1, 2], np.int32)]
+    doc = _vtu_document(pts, np.concatenate(conn), np.cumsum(np.concatenate(sizes)),
+                        np.concatenate(types), [("theta0", np.concatenate([th0, th0]))],
+                        [("part", np.concatenate(part))], binary)
+    with atomic_open(path) as f:
+        f.write(doc)
+
+
+def write_pvd(path, entries):
+    """A ParaView collection (.pvd) of a time series: entries of (time [s], file) or
+    (time, file, part). File names are written as given (use paths relative to the .pvd)."""
+    out = ['<?xml version="1.0"?>',
+           '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">', "<Collection>"]
+    for e in entries:
+        t, fname = e[0], e[1]
+        part = e[2] if len(e) > 2 else 0
+        out.append(f'<DataSet timestep="{_num(t)}" group="" part="{int(part)}" '
+                   f'file={_sax.quoteattr(os.fspath(fname))}/>')
+    out += ["</Collection>", "</VTKFile>", ""]
+    with atomic_open(path) as f:
+        f.write("\n".join(out))
+
+
+# --------------------------------------------------------------------------------------------
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path):
+    plt = _pyplot()
+    try:
+        with atomic_open(path, "wb") as f:
+            fig.savefig(f, format="png", dpi=fig.dpi)
+    finally:
+        plt.close(fig)
+
+
+def side_view_png(path, positions, radii, velocities, R, profile=None, title=None, *,
+                  slab=None, max_speed=None, dpi=150):
+    """A side view like the paper's Figs. 2 and 4: grains projected on the x–y plane as
+    disks of their own radius, coloured by speed (colour bar), the drum circle, and the
+    measured surface over them.
+
+    Depth order: the view is from +z, so grains are drawn sorted by z, larger z last: the
+    front grains cover the back ones, as in a photograph through a transparent front plate.
+    slab: optional (z_min, z_max) [m] to draw only the grains in that slab (e.g. near the
+    back plate of a long drum). profile: a computed FreeSurfaceProfile (slice profile drawn
+    solid, side-view profile dashed) or an (x, y) pair [m]. max_speed [m/s]: colour scale top
+    (default: the 99th percentile of the speeds)."""
+    from matplotlib.collections import EllipseCollection
+
+    plt = _pyplot()
+    p = np.asarray(positions, float)
+    r = np.asarray(radii, float)
+    v = np.asarray(velocities, float)
+    speed = np.sqrt((v * v).sum(axis=1))
+    sel = np.ones(len(p), bool) if slab is None else (p[:, 2] >= slab[0]) & (p[:, 2] <= slab[1])
+    order = np.flatnonzero(sel)[np.argsort(p[sel, 2], kind="stable")]
+    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=dpi)
+    vmax = max_speed if max_speed is not None else (
+        float(np.percentile(speed, 99)) if speed.size else 1.0)
+    vmax = vmax if vmax > 0 else 1.0
+    if order.size:
+        d = 2 * r[order]
+        coll = EllipseCollection(d, d, np.zeros(order.size), units="xy",
+                                 offsets=p[order, :2], offset_transform=ax.transData,
+                                 cmap="viridis", edgecolors="none")
+        coll.set_array(speed[order])
+        coll.set_clim(0.0, vmax)
+        ax.add_collection(coll)
+        fig.colorbar(coll, ax=ax, label="speed [m/s]", shrink=0.85)
+    t = np.linspace(0, 2 * np.pi, 721)
+    ax.plot(R * np.cos(t), R * np.sin(t), color="k", lw=1.0)
+    if profile is not None:
+        if hasattr(profile, "side_y"):
+            ax.plot(profile.x, profile.y, color="tab:red", lw=1.4, label="surface (slice)")
+            ax.plot(profile.x, profile.side_y, color="tab:orange", lw=1.0, ls="--",
+                    label="surface (side view)")
+        else:
+            px, py = profile
+            ax.plot(px, py, color="tab:red", lw=1.4, label="surface")
+        ax.legend(loc="lower right", fontsize=8)
+    ax.set_xlim(-1.05 * R, 1.05 * R)
+    ax.set_ylim(-1.05 * R, 1.05 * R)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    if title:
+        ax.set_title(title, fontsize=10)
+    _save(fig, path)
+
+
+def profile_png(path, profile, model_curve=None, *, title=None, dpi=150):
+    """ỹ = y/R against x̃ = x/R with error bars (± std over samples): the slice profile and
+    the side-view profile; optional model curve, an (x/R, y/R) pair or an object with .x,
+    .y in reduced units (e.g. a solved LambdaModel profile)."""
+    plt = _pyplot()
+    R = profile.R
+    x = profile.x / R
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=dpi)
+    ax.errorbar(x, profile.y / R, yerr=np.nan_to_num(profile.y_std / R), fmt="o", ms=3,
+                lw=0.8, capsize=1.5, label="slice profile")
+    ax.errorbar(x, profile.side_y / R, yerr=np.nan_to_num(profile.side_y_std / R), fmt="s",
+                ms=2.5, lw=0.6, capsize=1.5, mfc="none", alpha=0.7, label="side-view profile")
+    if model_curve is not None:
+        mx, my = (model_curve.x, model_curve.y) if hasattr(model_curve, "x") else model_curve
+        ax.plot(mx, my, "k-", lw=1.2, label="model")
+    t = np.linspace(0, 2 * np.pi, 721)
+    ax.plot(np.cos(t), np.sin(t), color="0.6", lw=0.8)
+    ax.set_xlim(-1.05, 1.05)
+    ax.set_ylim(-1.05, 1.05)
+    ax.set_aspect("equal")
+    ax.set_xlabel(r"$\tilde x = x/R$")
+    ax.set_ylabel(r"$\tilde y = y/R$")
+    ax.legend(fontsize=8, loc="upper left")
+    if title:
+        ax.set_title(title, fontsize=10)
+    _save(fig, path)
