@@ -45,6 +45,18 @@ std::size_t checkFrame(const Array& positions, const Array& radii, const Array* 
     return static_cast<std::size_t>(n);
 }
 
+// Checkpoint state: BinnedMoments as a (count, sum, sumSq) tuple of flat arrays.
+py::tuple momentsState(const BinnedMoments& m) {
+    return py::make_tuple(toArray(m.count), toArray(m.sum), toArray(m.sumSq));
+}
+BinnedMoments momentsFrom(const py::tuple& t) {
+    BinnedMoments m;
+    m.count = t[0].cast<std::vector<std::int64_t>>();
+    m.sum = t[1].cast<std::vector<double>>();
+    m.sumSq = t[2].cast<std::vector<double>>();
+    return m;
+}
+
 py::tuple momentsTuple(const BinnedMoments& m, py::ssize_t rows = -1, py::ssize_t cols = -1) {
     return py::make_tuple(toArray(m.count, rows, cols), toArray(m.sum, rows, cols),
                           toArray(m.sumSq, rows, cols));
@@ -76,6 +88,14 @@ Over frames: mean, standard deviation (ddof = 1, NaN for fewer than 2 samples) a
              py::arg("positions"), py::arg("radii"),
              "add one frame: positions (N, 3) [m], radii (N,) [m]")
         .def("reset", &SP::reset, "forget every accumulated frame")
+        .def("get_state", [](const SP& s) {
+                 return py::make_tuple(s.frames(), momentsState(s.sliceProfile()),
+                                       momentsState(s.sideProfile()), momentsState(s.surfaceXZ()));
+             }, "accumulated sums, for checkpoints")
+        .def("set_state", [](SP& s, const py::tuple& t) {
+                 s.restore(t[0].cast<std::int64_t>(), momentsFrom(t[1]), momentsFrom(t[2]),
+                           momentsFrom(t[3]));
+             }, py::arg("state"))
         .def("merge", &SP::merge, py::arg("other"),
              "add the sums of another accumulator of the same geometry")
         .def_property_readonly("R", &SP::R)
@@ -145,6 +165,14 @@ shape (ny, nx), index [iy, ix]. Means over grain-samples; std with ddof = 1.)doc
              py::arg("positions"), py::arg("radii"), py::arg("velocities"),
              "add one frame: positions (N, 3) [m], radii (N,) [m], velocities (N, 3) [m/s]")
         .def("reset", &VF::reset)
+        .def("get_state", [](const VF& f) {
+                 return py::make_tuple(f.frames(), momentsState(f.vx()), momentsState(f.vy()),
+                                       toArray(f.sumVxVy()), toArray(f.sumVolume()));
+             }, "accumulated sums, for checkpoints")
+        .def("set_state", [](VF& f, const py::tuple& t) {
+                 f.restore(t[0].cast<std::int64_t>(), momentsFrom(t[1]), momentsFrom(t[2]),
+                           t[3].cast<std::vector<double>>(), t[4].cast<std::vector<double>>());
+             }, py::arg("state"))
         .def("merge", &VF::merge, py::arg("other"))
         .def_property_readonly("R", &VF::R)
         .def_property_readonly("L", &VF::L)

@@ -290,4 +290,36 @@ std::vector<double> VelocityFieldAccumulator::solidFraction() const {
     return f;
 }
 
+namespace {
+void checkSize(const BinnedMoments& m, std::size_t n, const char* what) {
+    if (m.size() != n || m.sum.size() != n || m.sumSq.size() != n)
+        throw std::invalid_argument(std::string("restore: ") + what + " has the wrong size");
+}
+}  // namespace
+
+void SurfaceProfileAccumulator::restore(std::int64_t frames, const BinnedMoments& slice,
+                                        const BinnedMoments& side, const BinnedMoments& xz) {
+    checkSize(slice, slice_.size(), "slice");
+    checkSize(side, side_.size(), "side");
+    checkSize(xz, xz_.size(), "xz");
+    frames_ = frames;
+    slice_ = slice;
+    side_ = side;
+    xz_ = xz;
+}
+
+void VelocityFieldAccumulator::restore(std::int64_t frames, const BinnedMoments& vx,
+                                       const BinnedMoments& vy, const std::vector<double>& sumVxVy,
+                                       const std::vector<double>& sumVolume) {
+    checkSize(vx, vx_.size(), "vx");
+    checkSize(vy, vy_.size(), "vy");
+    if (sumVxVy.size() != sumVxVy_.size() || sumVolume.size() != sumVolume_.size())
+        throw std::invalid_argument("restore: vxvy/volume have the wrong size");
+    frames_ = frames;
+    vx_ = vx;
+    vy_ = vy;
+    sumVxVy_ = sumVxVy;
+    sumVolume_ = sumVolume;
+}
+
 }  // namespace drumdem

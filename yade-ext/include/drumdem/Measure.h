@@ -105,6 +105,10 @@ public:
     const std::vector<double>& lastSideProfile() const { return lastSide_; }
     const std::vector<double>& lastSurfaceXZ() const { return lastXZ_; }
 
+    /// Restore accumulated sums (checkpoints); sizes must match this configuration.
+    void restore(std::int64_t frames, const BinnedMoments& slice, const BinnedMoments& side,
+                 const BinnedMoments& xz);
+
 private:
     double R_, L_;
     bool periodic_;
@@ -144,6 +148,10 @@ public:
     const std::vector<double>& sumVolume() const { return sumVolume_; }
     const std::vector<std::int64_t>& count() const { return vx_.count; }
     std::vector<double> solidFraction() const;
+
+    /// Restore accumulated sums (checkpoints); sizes must match this configuration.
+    void restore(std::int64_t frames, const BinnedMoments& vx, const BinnedMoments& vy,
+                 const std::vector<double>& sumVxVy, const std::vector<double>& sumVolume);
 
 private:
     double R_, L_;

@@ -1,0 +1,127 @@
+"""Engines behind a run: the native C++ engine, and (drumdem.backends.yade) stock YADE.
+
+Both expose the same small interface, which is all the protocol (drumdem.protocol) and the
+measurements use, so the engine is the only difference between two backends:
+
+    Engine(config, threads)            build an empty drum from a RunConfig
+    .fill(seed) -> int                 random non-overlapping insertion of N grains
+    .advance(t)                        integrate for t seconds (whole steps)
+    .set_omega(omega)                  drum rotation rate [rad/s]
+    .time, .dt, .n                     simulated time [s], time step [s], grain count
+    .positions() .velocities() .radii() .kinds()      numpy arrays, id order
+    .diagnostics() -> dict             kinetic_energy, max_overlap, max_overlap_seen,
+                                       contacts, outside (grain centres out of the drum)
+    .reset_max_overlap()               start a new "largest overlap seen"
+    .state() -> dict / .restore(dict)  checkpoint (native: bit-for-bit continuation)
+    .info() -> dict                    what the engine is (recorded in run.json)
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .config import RunConfig
+
+
+def kinds_and_radii(config: RunConfig, rng: np.random.Generator):
+    """The bidisperse mixture of SPEC §2 in a random order: N grains, a fraction
+    `small_fraction` of diameter `small_ratio · d`."""
+    n = config.grain_count()
+    n_small = round(n * config["grains"]["small_fraction"])
+    kinds = np.array([1] * n_small + [0] * (n - n_small), dtype=np.uint8)
+    rng.shuffle(kinds)
+    D, Ds = config.diameters()
+    radii = np.where(kinds == 0, D / 2, Ds / 2)
+    return kinds, radii
+
+
+class NativeEngine:
+    """The C++ engine of yade-ext/ (drumdem._drumdem.Simulation)."""
+
+    name = "native"
+
+    def __init__(self, config: RunConfig, threads: int | None = None):
+        from . import _drumdem as E
+
+        self.config = config
+        self.params = config.sim_params(threads)
+        self.sim = E.Simulation(self.params)
+
+    # -- set-up ------------------------------------------------------------------------
+    def fill(self, seed: int, pour=None) -> int:
+        """Insert the config's N grains at random non-overlapping positions (SPEC §6 step 2).
+        A drum too full to take them all at once is filled in batches: the grains placed
+        fall for `protocol.pour_interval` seconds, then the next batch is placed in the room
+        they left. `pour(done, total)` is called after each batch."""
+        cfg = self.config
+        rng = np.random.default_rng(seed)
+        kinds, radii = kinds_and_radii(cfg, rng)
+        done, batch = 0, 0
+        gap = 1e-3 * cfg.d
+        while done < len(kinds):
+            placed = self.sim.insert_random(radii[done:], kinds[done:], seed * 1000003 + batch, 2000, gap)
+            done += placed
+            batch += 1
+            if pour:
+                pour(done, len(kinds))
+            if done < len(kinds):
+                if batch > 200:
+                    raise RuntimeError(f"could not insert {len(kinds) - done} of {len(kinds)} grains")
+                self.sim.advance(cfg["protocol"]["pour_interval"])
+        return done
+
+    # -- time --------------------------------------------------------------------------
+    def advance(self, t: float):
+        self.sim.advance(t)
+
+    def step(self, n: int):
+        self.sim.step(n)
+
+    def set_omega(self, omega: float):
+        p = self.sim.params
+        p.omega = omega
+        self.sim.params = p
+
+    @property
+    def time(self):
+        return self.sim.time
+
+    @property
+    def dt(self):
+        return self.params.dt
+
+    @property
+    def n(self):
+        return len(self.sim)
+
+    # -- state -------------------------------------------------------------------------
+    def positions(self):
+        return self.sim.positions()
+
+    def velocities(self):
+        return self.sim.velocities()
+
+    def radii(self):
+        return self.sim.radii()
+
+    def kinds(self):
+        return self.sim.kinds()
+
+    def diagnostics(self) -> dict:
+        return dict(self.sim.diagnostics())
+
+    def reset_max_overlap(self):
+        self.sim.reset_max_overlap_seen()
+
+    def state(self) -> dict:
+        return {k: np.asarray(v) for k, v in self.sim.save_state().items()}
+
+    def restore(self, state: dict):
+        self.sim.load_state({k: np.asarray(v, dtype=float) for k, v in state.items()})
+        p = self.sim.params
+        p.omega = float(state.get("omega", p.omega))
+        self.sim.params = p
+
+    def info(self) -> dict:
+        from . import _drumdem as E
+
+        return {"backend": "native", "compiler": E.build_compiler(), "threads": self.params.threads}

@@ -1,0 +1,439 @@
+"""The protocol of one run (SPEC §6) and its outputs (SPEC §7, §11).
+
+    fill      N grains at random non-overlapping positions, drum at rest (seeded)
+    settle    until the kinetic energy per grain < settle_ke · m g d
+    spin      rotate at Ω from t = 0; discard `transient_rotations`
+    window    `window_rotations`, sampled `samples_per_rotation` times per rotation:
+              free surface (slice, side view, y_surf(x, z)) and velocity field
+    outputs   run.json, profile.csv, surface_xz.csv, flow.csv (+ flow_layer.csv),
+              snapshots/*.vtu + snapshots.pvd, side_view.png, profile.png
+
+Every stage advances in whole chunks of one sampling interval, so the schedule is a
+function of the config alone. A checkpoint (engine state + protocol state + measurement
+sums) is written atomically between chunks every `output.checkpoint_interval` wall
+seconds; `resume=True` continues from it and, with the same thread count, gives the same
+result bit for bit as a run never interrupted (checkpoints do not touch the state).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import pickle
+import platform
+import socket
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .config import G, RunConfig
+from .errors import InputError
+from .output import atomic_open
+
+PHASES = ("fill", "settle", "spin", "window", "done")
+CHECKPOINT = "checkpoint.npz"
+
+
+def make_engine(config: RunConfig, threads=None):
+    backend = config["run"]["backend"]
+    if backend == "native":
+        from .engine import NativeEngine
+
+        return NativeEngine(config, threads)
+    from .backends.yade import YadeEngine
+
+    return YadeEngine(config, threads)
+
+
+# ----------------------------------------------------------------------------------------
+# provenance
+
+def code_version() -> dict:
+    root = Path(__file__).resolve().parents[2]
+    info = {"drumdem": __version__}
+    try:
+        desc = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
+                              capture_output=True, text=True, timeout=10)
+        if desc.returncode == 0:
+            info["git"] = desc.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
+    return info
+
+
+def machine_info() -> dict:
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {
+        "hostname": socket.gethostname(),
+        "cpu": cpu,
+        "cores": len(os.sched_getaffinity(0)),
+        "platform": platform.platform(),
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+    }
+
+
+# ----------------------------------------------------------------------------------------
+# atomic files
+
+def _atomic_json(path, obj):
+    with atomic_open(path) as fh:
+        json.dump(obj, fh, indent=2, default=_jsonable)
+        fh.write("\n")
+
+
+def _jsonable(v):
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, Path):
+        return str(v)
+    raise TypeError(f"not JSON serialisable: {type(v)}")
+
+
+def _save_npz(path: Path, arrays: dict):
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+# ----------------------------------------------------------------------------------------
+
+class DrumRun:
+    """One run of the protocol in a folder. ``run()`` does everything; ``resume=True``
+    continues from the folder's checkpoint."""
+
+    def __init__(self, config: RunConfig, out, *, threads=None, resume=False, progress=True,
+                 log=None):
+        self.config = config
+        self.out = Path(out)
+        self.threads = threads
+        self.resume = resume
+        self.progress = progress
+        self.log = log or (lambda msg: print(msg, file=sys.stderr))
+        cfg = config
+        self.period = cfg.rotation_period()
+        om = cfg["drum"]["omega"]
+        pr = cfg["protocol"]
+        if om <= 0:
+            raise InputError("drum.omega", om, "must be > 0 for a run (the drum has to rotate)")
+        self.sample_dt = self.period / pr["samples_per_rotation"]
+        self.n_transient = round(pr["transient_rotations"] * pr["samples_per_rotation"])
+        self.n_window = max(1, round(pr["window_rotations"] * pr["samples_per_rotation"]))
+        # snapshots at evenly spaced samples of the window (the last one included)
+        k = cfg["output"]["snapshots"]
+        self.snapshot_samples = sorted({round((i + 1) * self.n_window / k) - 1 for i in range(k)}) if k else []
+
+    # -- state that a checkpoint carries ------------------------------------------------
+    def _fresh_state(self):
+        return {"phase": "fill", "chunk": 0, "settle_time": 0.0, "settled": False,
+                "fill_fraction": None, "snapshots": [], "timings": {}, "steps": 0,
+                "started": time.time(), "resumed": 0}
+
+    def _measurements(self):
+        from .measure import FlowField, FreeSurfaceProfile
+
+        cfg, ms = self.config, self.config["measure"]
+        prof = FreeSurfaceProfile(cfg.R, cfg.L, bin_width=ms["bin_width_d"] * cfg.d,
+                                  slice_width=ms["slice_width_d"] * cfg.d,
+                                  periodic=cfg["drum"]["periodic"])
+        flow = FlowField(cfg.R, cfg.L, cell_size=ms["grid_d"] * cfg.d)
+        return prof, flow
+
+    def _checkpoint(self, engine, state, prof, flow, force=False):
+        now = time.monotonic()
+        if not force and now - self._last_ckpt < self.config["output"]["checkpoint_interval"]:
+            return
+        try:
+            arrays = {f"engine_{k}": v for k, v in engine.state().items()}
+        except NotImplementedError as err:
+            if not getattr(self, "_warned_ckpt", False):
+                self.log(f"checkpoints disabled: {err}")
+                self._warned_ckpt = True
+            return
+        meta = dict(state, config_hash=self.config.hash(), omega=self._omega)
+        arrays["meta"] = np.frombuffer(json.dumps(meta, default=_jsonable).encode(), dtype=np.uint8)
+        arrays["measure"] = np.frombuffer(pickle.dumps((prof._acc.get_state(), flow._acc.get_state())),
+                                          dtype=np.uint8)
+        _save_npz(self.out / CHECKPOINT, arrays)
+        self._last_ckpt = now
+
+    def _load_checkpoint(self, engine, prof, flow):
+        with np.load(self.out / CHECKPOINT) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+            if meta["config_hash"] != self.config.hash():
+                raise InputError("--resume", str(self.out),
+                                 "the checkpoint was made by a different config (hash "
+                                 f"{meta['config_hash']} vs {self.config.hash()})")
+            engine.restore({k[len("engine_"):]: z[k] for k in z.files if k.startswith("engine_")})
+            ps, fs = pickle.loads(bytes(z["measure"]))
+        prof._acc.set_state(ps)
+        flow._acc.set_state(fs)
+        self._omega = meta.pop("omega")
+        engine.set_omega(self._omega)
+        meta.pop("config_hash")
+        meta["resumed"] = meta.get("resumed", 0) + 1
+        return meta
+
+    # -- the protocol --------------------------------------------------------------------
+    def run(self) -> dict:
+        cfg = self.config
+        self.out.mkdir(parents=True, exist_ok=True)
+        ckpt = self.out / CHECKPOINT
+        if (self.out / "run.json").exists() and not self.resume:
+            raise InputError("--out", str(self.out), "already holds a finished run (use another --out, "
+                             "or delete it to run again)")
+        if ckpt.exists() and not self.resume:
+            raise InputError("--out", str(self.out), "holds an interrupted run: continue it with --resume "
+                             "(or choose another --out)")
+        if (self.out / "run.json").exists() and self.resume:
+            self.log(f"{self.out}: already complete")
+            with open(self.out / "run.json") as fh:
+                return json.load(fh)
+
+        engine = make_engine(cfg, self.threads)
+        prof, flow = self._measurements()
+        self._omega = 0.0
+        self._last_ckpt = time.monotonic()
+        if self.resume and ckpt.exists():
+            state = self._load_checkpoint(engine, prof, flow)
+            self.log(f"resuming {self.out} at phase {state['phase']}, t = {engine.time:.4g} s")
+        else:
+            state = self._fresh_state()
+        _atomic_json(self.out / "config.json", {"config": cfg.to_dict(), "derived": cfg.derived()})
+
+        timings = state["timings"]
+        m_d = cfg.masses()[0]
+        ke_limit = cfg["protocol"]["settle_ke"] * m_d * G * cfg.d
+
+        def timed(phase, fn):
+            t0 = time.monotonic()
+            fn()
+            timings[phase] = timings.get(phase, 0.0) + time.monotonic() - t0
+
+        # 1. fill
+        if state["phase"] == "fill":
+            def fill():
+                engine.fill(cfg["run"]["seed"])
+            timed("fill", fill)
+            state["phase"] = "settle"
+            self._checkpoint(engine, state, prof, flow, force=True)
+
+        # 2. settle
+        if state["phase"] == "settle":
+            def settle():
+                pr = cfg["protocol"]
+                bar = self._bar(pr["settle_max_time"], "settle")
+                while True:
+                    d = engine.diagnostics()
+                    ke = d["kinetic_energy"] / max(engine.n, 1)
+                    if ke < ke_limit:
+                        state["settled"] = True
+                        break
+                    if state["settle_time"] >= pr["settle_max_time"]:
+                        self.log(f"warning: not settled after {pr['settle_max_time']} s "
+                                 f"(KE/grain = {ke / (m_d * G * cfg.d):.3g} m g d); rotating anyway")
+                        break
+                    engine.advance(pr["settle_check"])
+                    state["settle_time"] += pr["settle_check"]
+                    if bar:
+                        bar.update(pr["settle_check"])
+                        bar.set_postfix_str(f"KE/grain {ke / (m_d * G * cfg.d):.2e} m g d")
+                    self._checkpoint(engine, state, prof, flow)
+                if bar:
+                    bar.close()
+            timed("settle", settle)
+            self._record_fill(engine, state, prof)
+            engine.reset_max_overlap()  # from here on: the largest overlap while rotating
+            self._omega = cfg["drum"]["omega"]
+            engine.set_omega(self._omega)
+            state["phase"] = "spin"
+            state["spin_start"] = engine.time
+            self._checkpoint(engine, state, prof, flow, force=True)
+
+        # 3–4. rotate: transient chunks, then the sampled window
+        if state["phase"] in ("spin", "window"):
+            total = self.n_transient + self.n_window
+            def spin():
+                bar = self._bar(total * self.sample_dt, "rotate", initial=state["chunk"] * self.sample_dt)
+                snaps = self.out / "snapshots"
+                while state["chunk"] < total:
+                    engine.advance(self.sample_dt)
+                    k = state["chunk"] - self.n_transient
+                    if k >= 0:
+                        state["phase"] = "window"
+                        pos, rad, vel = engine.positions(), engine.radii(), engine.velocities()
+                        prof.accumulate(pos, rad)
+                        flow.accumulate(pos, rad, vel)
+                        if k in self.snapshot_samples:
+                            self._snapshot(engine, snaps, state, pos, rad, vel)
+                    state["chunk"] += 1
+                    if bar:
+                        bar.update(self.sample_dt)
+                        bar.set_postfix_str(f"Ω t = {(engine.time - state['spin_start']) / self.period:.2f} rot")
+                    if state["chunk"] < total:
+                        self._checkpoint(engine, state, prof, flow)
+                if bar:
+                    bar.close()
+            timed("rotate", spin)
+            state["phase"] = "done"
+
+        return self._finish(engine, state, prof, flow)
+
+    def _bar(self, total, desc, initial=0.0):
+        if not self.progress:
+            return None
+        try:
+            from tqdm import tqdm
+        except ImportError:
+            return None
+        return tqdm(total=total, initial=initial, desc=desc, unit="s sim", file=sys.stderr,
+                    bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s simulated "
+                               "[{elapsed}<{remaining}] {postfix}", dynamic_ncols=True)
+
+    def _record_fill(self, engine, state, prof):
+        from .measure import measured_fill_fraction
+
+        cfg = self.config
+        ff = measured_fill_fraction(engine.positions(), engine.radii(), cfg.R, cfg.L,
+                                    bin_width=cfg["measure"]["bin_width_d"] * cfg.d,
+                                    slice_width=cfg["measure"]["slice_width_d"] * cfg.d,
+                                    periodic=cfg["drum"]["periodic"],
+                                    bulk_solid_fraction=cfg["drum"]["bulk_fraction"])
+        state["fill_fraction"] = ff.as_dict()
+        d = engine.diagnostics()
+        state["settled_diagnostics"] = {k: d[k] for k in ("kinetic_energy", "max_overlap", "contacts", "outside")
+                                        if k in d}
+        state["settled_diagnostics"]["max_overlap_fill_settle_over_d"] = d["max_overlap_seen"] / cfg.d
+        state["settled_at"] = engine.time
+
+    def _snapshot(self, engine, snaps, state, pos, rad, vel):
+        from .output import write_drum_vtu, write_pvd, write_vtu
+
+        snaps.mkdir(exist_ok=True)
+        i = len(state["snapshots"])
+        name = f"grains_{i:04d}.vtu"
+        write_vtu(snaps / name, pos, rad, vel, kinds=engine.kinds(), ids=np.arange(len(rad)))
+        drum = f"drum_{i:04d}.vtu"
+        write_drum_vtu(snaps / drum, self.config.R, self.config.L,
+                       angle=self._omega * (engine.time - state["spin_start"]),
+                       plates=not self.config["drum"]["periodic"])
+        state["snapshots"].append([engine.time, f"snapshots/{name}", f"snapshots/{drum}"])
+        entries = [(t, g) for t, g, _ in state["snapshots"]]
+        write_pvd(self.out / "snapshots.pvd", entries)
+        write_pvd(self.out / "drum.pvd", [(t, d) for t, _, d in state["snapshots"]])
+
+    def _finish(self, engine, state, prof, flow) -> dict:
+        from . import metrics
+        from .fit import fit_profile
+        from .measure import eq1_pairs, fit_eq1, flowing_layer
+        from .output import profile_png, side_view_png, write_flow_csv, write_profile_csv, write_surface_xz_csv
+
+        cfg, out = self.config, self.out
+        t0 = time.monotonic()
+        write_profile_csv(out / "profile.csv", prof)
+        write_surface_xz_csv(out / "surface_xz.csv", prof)
+        layer = None
+        try:
+            layer = flowing_layer(flow, prof.x, prof.y, L=None if cfg["drum"]["periodic"] else cfg.L)
+        except Exception as err:  # a bed that did not flow has no layer; say so, keep the rest
+            self.log(f"warning: no flowing layer measured ({err})")
+        write_flow_csv(out / "flow.csv", flow, layer)
+
+        x, y, sd = prof.x / cfg.R, prof.y / cfg.R, prof.y_std / cfg.R
+        ok = np.isfinite(y)
+        summary = {"s_index": None, "fit": None, "eq1": None}
+        si = metrics.s_index(x[ok], y[ok], np.where(np.isfinite(sd[ok]), sd[ok], np.nan))
+        summary["s_index"] = {"value": si.value, "error": si.error, "s_c": si.s_c, "s_e": si.s_e}
+        lam = cfg.lam()
+        model_curve = None
+        try:
+            if lam > 0:
+                fr = fit_profile(x[ok], y[ok], sd[ok], lam=lam, offset=True)
+                summary["fit"] = fr.as_dict()
+                xs = np.linspace(-1, 1, 401)
+                model_curve = (xs, fr.model(xs, y0=fr.y0 or 0.0, follow_wall=True))
+            else:
+                fr = fit_profile(x[ok], y[ok], sd[ok], lam=lam, mu_w=0.0, offset=True)
+                summary["fit"] = fr.as_dict()
+        except Exception as err:
+            self.log(f"warning: model fit failed ({err})")
+        if layer is not None and not cfg["drum"]["periodic"]:
+            try:
+                tp, hl, _ = eq1_pairs(layer)
+                if len(tp) >= 3:
+                    summary["eq1"] = fit_eq1(tp, hl).as_dict()
+            except Exception as err:
+                self.log(f"warning: Eq. 1 fit failed ({err})")
+
+        if cfg["output"]["pictures"]:
+            title = (f"R={cfg['drum']['R_over_d']:g}d L={cfg['drum']['L_over_d']:g}d "
+                     f"Ω={cfg['drum']['omega']:g} rad/s Λ={lam:.3f} μ_plate={cfg.contact('plates')['mu']:g}")
+            side_view_png(out / "side_view.png", engine.positions(), engine.radii(), engine.velocities(),
+                          cfg.R, profile=prof, title=title)
+            profile_png(out / "profile.png", prof, model_curve=model_curve, title=title)
+        timings = state["timings"]
+        timings["outputs"] = time.monotonic() - t0
+        diag = engine.diagnostics()
+        steps = diag.get("steps", 0)
+        rotate_steps = round((self.n_transient + self.n_window) * self.sample_dt / engine.dt)
+        record = {
+            "config": cfg.to_dict(),
+            "derived": cfg.derived(),
+            "code": code_version(),
+            "engine": engine.info(),
+            "machine": machine_info(),
+            "timings": dict(timings, total=sum(v for k, v in timings.items()),
+                            steps=steps,
+                            rotate_particle_steps_per_s=(engine.n * rotate_steps / timings["rotate"]
+                                                         if timings.get("rotate") else None)),
+            "protocol": {"settled": state["settled"], "settle_time": state["settle_time"],
+                         "settled_at": state.get("settled_at"), "samples": prof.n_frames,
+                         "sample_interval": self.sample_dt, "transient_samples": self.n_transient,
+                         "resumed": state.get("resumed", 0)},
+            "fill_fraction": state["fill_fraction"],
+            "diagnostics": {
+                "max_overlap_over_d": diag["max_overlap_seen"] / cfg.d,  # while rotating
+                "max_overlap_now_over_d": diag["max_overlap"] / cfg.d,
+                "kinetic_energy": diag["kinetic_energy"],
+                "contacts": diag["contacts"],
+                "outside": diag["outside"],
+                "n": engine.n,
+                "settled": state.get("settled_diagnostics"),
+            },
+            "results": summary,
+            "files": sorted(str(p.relative_to(out)) for p in out.rglob("*")
+                            if p.is_file() and not p.name.startswith(".") and p.name != CHECKPOINT),
+        }
+        if record["diagnostics"]["max_overlap_over_d"] > 0.02:
+            msg = (f"largest overlap {record['diagnostics']['max_overlap_over_d']:.3%} of d exceeds 2 %: "
+                   "raise time.stiffness")
+            record["warnings"] = [msg]
+            self.log("warning: " + msg)
+        _atomic_json(out / "run.json", record)  # written last: its presence means complete
+        try:
+            (out / CHECKPOINT).unlink()
+        except FileNotFoundError:
+            pass
+        return record
+
+
+def run(config: RunConfig, out, **kwargs) -> dict:
+    return DrumRun(config, out, **kwargs).run()
