@@ -331,8 +331,15 @@ void Simulation::buildNeighbourList() {
             inSlot_[fill[nbr_[s]]++] = std::int32_t(s);
         }
     }
-    pairF_.assign(nbr_.size(), Vec3::Zero());
-    pairC_.assign(nbr_.size(), Vec3::Zero());
+    rowOf_.resize(nbr_.size());
+    for (std::size_t i = 0; i < n; ++i)
+        for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) rowOf_[s] = std::int32_t(i);
+    if (p_.tangential == TangentialLaw::SpringSlider) {
+        pairF_.assign(nbr_.size(), Vec3::Zero());
+        pairC_.assign(nbr_.size(), Vec3::Zero());
+    } else {
+        pairBuf_.assign(nbr_.size(), PairResult{});
+    }
     ++rebuilds_;
 }
 
@@ -410,8 +417,134 @@ void Simulation::packState() {
 void Simulation::computeForces(bool packed) {
     if (!packed) packState();
     const bool slider = p_.tangential == TangentialLaw::SpringSlider;
-    if (p_.periodic) slider ? computeForcesImpl<true, true>() : computeForcesImpl<true, false>();
-    else slider ? computeForcesImpl<false, true>() : computeForcesImpl<false, false>();
+    if (slider) p_.periodic ? computeForcesImpl<true, true>() : computeForcesImpl<false, true>();
+    else p_.periodic ? computeForcesFlat<true>() : computeForcesFlat<false>();
+}
+
+// The paper's (history-free) law, written for SIMD: pass A evaluates every slot of the
+// half list as one flat, branch-free loop (gathers of both grains, contact and sliding
+// decided by masks), storing the force on the row grain and n × F_t per slot; pass B gives
+// each grain gravity, its walls, its own slots (+) and its incoming slots (−), in a fixed
+// order. Pass A touches ~1.8 slots per contact but runs eight lanes at a time.
+template <bool Periodic>
+void Simulation::computeForcesFlat() {
+    const std::size_t n = size();
+    const std::size_t nslot = nbr_.size();
+    const bool clip = p_.clip, cylinder = p_.cylinder, plates = p_.plates;
+    const double L = p_.length, halfL = 0.5 * L, R = p_.radius, W = p_.omega;
+    const double gx = p_.gx, gy = p_.gy, gz = p_.gz;
+    double KN[3], GN[3], GT[3], MU[3];
+    for (int k = 0; k < 3; ++k) {
+        KN[k] = p_.grain[k].kn; GN[k] = p_.grain[k].gammaN;
+        GT[k] = p_.grain[k].gammaT; MU[k] = p_.grain[k].mu;
+    }
+    const ContactParams wallP[3] = {p_.wall[0], p_.wall[1], p_.wall[2]};
+    const PosRad* __restrict P = packPos_.data();
+    const Motion* __restrict M = packMot_.data();
+    const std::int32_t* __restrict ROW = rowOf_.data();
+    const std::int32_t* __restrict NBR = nbr_.data();
+    const std::int32_t* __restrict START = nbrStart_.data();
+    const std::int32_t* __restrict INSTART = inStart_.data();
+    const std::int32_t* __restrict INSLOT = inSlot_.data();
+    const double* __restrict MASS = m_.data();
+    PairResult* __restrict PR = pairBuf_.data();
+    double* __restrict FX = fx_.data();
+    double* __restrict FY = fy_.data();
+    double* __restrict FZ = fz_.data();
+    double* __restrict TX = tx_.data();
+    double* __restrict TY = ty_.data();
+    double* __restrict TZ = tz_.data();
+    double worst = 0.0, worstPairs = 0.0;
+#pragma omp parallel num_threads(p_.threads) reduction(max : worst)
+    {
+#pragma omp for simd schedule(static) reduction(max : worstPairs)
+    for (std::size_t s = 0; s < nslot; ++s) {
+        const std::int32_t i = ROW[s], j = NBR[s];
+        double dz = P[j].z - P[i].z;
+        if constexpr (Periodic) dz = dz > halfL ? dz - L : (dz < -halfL ? dz + L : dz);
+        const double dx = P[j].x - P[i].x, dy = P[j].y - P[i].y;
+        const double ri = P[i].r, rj = P[j].r, rs = ri + rj;
+        const double d2 = dx * dx + dy * dy + dz * dz;
+        const bool touch = d2 < rs * rs;
+        const double dist = std::sqrt(d2);
+        const double inv = 1.0 / dist;
+        const double nx = dx * inv, ny = dy * inv, nz = dz * inv;
+        const double delta = rs - dist;
+        // vrel = (v_i − v_j) + (r_i ω_i + r_j ω_j) × n
+        const double ox = ri * M[i].wx + rj * M[j].wx, oy = ri * M[i].wy + rj * M[j].wy,
+                     oz = ri * M[i].wz + rj * M[j].wz;
+        const double ux = (M[i].vx - M[j].vx) + (oy * nz - oz * ny);
+        const double uy = (M[i].vy - M[j].vy) + (oz * nx - ox * nz);
+        const double uz = (M[i].vz - M[j].vz) + (ox * ny - oy * nx);
+        const double vn = ux * nx + uy * ny + uz * nz;
+        const int pk = int(M[i].kind) + int(M[j].kind);
+        double fn = KN[pk] * delta + GN[pk] * vn;                    // normalForce
+        fn = (clip && fn < 0.0) ? 0.0 : fn;
+        const double tx = ux - vn * nx, ty = uy - vn * ny, tz = uz - vn * nz;
+        const double vt2 = tx * tx + ty * ty + tz * tz;
+        const double cap = MU[pk] * (fn > 0.0 ? fn : 0.0);          // regularizedCoulomb
+        const bool sliding = GT[pk] * GT[pk] * vt2 > cap * cap;
+        const double scale = sliding ? cap / std::sqrt(vt2) : GT[pk];
+        const double fx = -fn * nx - scale * tx, fy = -fn * ny - scale * ty, fz = -fn * nz - scale * tz;
+        const double ftx = -scale * tx, fty = -scale * ty, ftz = -scale * tz;
+        PR[s].fx = touch ? fx : 0.0;
+        PR[s].fy = touch ? fy : 0.0;
+        PR[s].fz = touch ? fz : 0.0;
+        PR[s].cx = touch ? ny * ftz - nz * fty : 0.0;
+        PR[s].cy = touch ? nz * ftx - nx * ftz : 0.0;
+        PR[s].cz = touch ? nx * fty - ny * ftx : 0.0;
+        worstPairs = std::max(worstPairs, touch ? delta : 0.0);
+    }
+#pragma omp for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+        const Vec3 pi(P[i].x, P[i].y, P[i].z);
+        const Vec3 vi(M[i].vx, M[i].vy, M[i].vz);
+        const Vec3 wi(M[i].wx, M[i].wy, M[i].wz);
+        const double ri = P[i].r, mi = MASS[i];
+        Vec3 f(mi * gx, mi * gy, mi * gz);
+        Vec3 t = Vec3::Zero();
+        double deepest = 0.0;
+        auto wall = [&](int w, const Vec3& nrm, double delta) {
+            const Vec3 c = pi + (ri - delta) * nrm;  // the wall's material point
+            const Vec3 vw(-W * c.y(), W * c.x(), 0.0);
+            const Vec3 vrel = vi + (ri * wi).cross(nrm) - vw;
+            const double vn = vrel.dot(nrm);
+            const ContactParams& cp = wallP[w];
+            const double fn = normalForce(cp, delta, vn, clip);
+            const Vec3 ft = regularizedCoulomb(cp, vrel - vn * nrm, fn);
+            f += -fn * nrm + ft;
+            t += ri * nrm.cross(ft);
+            deepest = std::max(deepest, delta);
+        };
+        if (cylinder) {
+            const double rho2 = pi.x() * pi.x() + pi.y() * pi.y();
+            const double lim = R - ri;
+            if (rho2 > lim * lim && rho2 > 0.0) {
+                const double rho = std::sqrt(rho2);
+                wall(Cylinder, Vec3(pi.x() / rho, pi.y() / rho, 0.0), rho - lim);
+            }
+        }
+        if (plates) {
+            if (pi.z() < ri) wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
+            if (pi.z() > L - ri) wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
+        }
+        Vec3 c = Vec3::Zero();
+        for (std::int32_t s = START[i]; s < START[i + 1]; ++s) {
+            f += Vec3(PR[s].fx, PR[s].fy, PR[s].fz);
+            c += Vec3(PR[s].cx, PR[s].cy, PR[s].cz);
+        }
+        for (std::int32_t q = INSTART[i]; q < INSTART[i + 1]; ++q) {
+            const PairResult& r = PR[INSLOT[q]];
+            f -= Vec3(r.fx, r.fy, r.fz);
+            c += Vec3(r.cx, r.cy, r.cz);
+        }
+        t += ri * c;
+        FX[i] = f.x(); FY[i] = f.y(); FZ[i] = f.z();
+        TX[i] = t.x(); TY[i] = t.y(); TZ[i] = t.z();
+        worst = std::max(worst, deepest);
+    }
+    }
+    maxOverlapSeen_ = std::max({maxOverlapSeen_, worst, worstPairs});
 }
 
 // The hot loop. Everything it reads is copied to locals or read through restrict pointers

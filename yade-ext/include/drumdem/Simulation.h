@@ -125,6 +125,8 @@ private:
     bool kickDrift(double h);
     template <bool Periodic, bool Slider>
     void computeForcesImpl();
+    template <bool Periodic>
+    void computeForcesFlat();
     void kick(double h);
     bool needRebuild();
     void setupGrid(const std::vector<double>& xs, const std::vector<double>& ys,
@@ -153,7 +155,11 @@ private:
     std::vector<Motion> packMot_;
     void packState();
     // Per-slot results of the pair pass: the force on the row grain and n × F_t.
-    std::vector<Vec3> pairF_, pairC_;
+    std::vector<Vec3> pairF_, pairC_;               // spring–slider path
+    // flat (SIMD) path: one 64-byte line per slot, so pass B reads one line per pair
+    struct alignas(64) PairResult { double fx = 0, fy = 0, fz = 0, cx = 0, cy = 0, cz = 0; };
+    std::vector<PairResult> pairBuf_;
+    std::vector<std::int32_t> rowOf_;               // the row grain of each slot
     // spring–slider history: per slot (as seen from the row grain) and per grain per wall.
     std::vector<Vec3> xi_, xiWall_;
     // cell grid over the bounding box of the reference positions
