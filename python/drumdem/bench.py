@@ -1,0 +1,121 @@
+"""Benchmark protocol (SPEC §12).
+
+Case: a settled, half-filled drum rotating in the flowing regime, R = 20 d, L = 10 d,
+Ω = 0.4 rad/s (N ≈ 9.5k), paper stiffness s = 1, dt = 5e-6 s. Only steps taken in that
+dense flowing state are timed (wall clock, after a warm-up), at each thread count, from
+the same saved state so every thread count does the same work. Figure: particle-steps per
+second, N × steps / seconds. The series over L = 5 d … 40 d shows the cost per grain
+staying flat as N grows.
+
+Preparing the flowing state at s = 1 from scratch is slow, so it is made at s = 0.01
+(10× larger dt), rotated until the bed flows, then brought to s = 1 by raising the
+stiffness geometrically over `ramp_time` (≫ t_c, so grains relax quasi-statically), then
+rotated again at s = 1. The state is cached under build/bench-cache/ keyed by the case.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import RunConfig
+from .engine import NativeEngine
+
+CACHE = Path(__file__).resolve().parents[2] / "build" / "bench-cache"
+DT = 5e-6
+
+
+def case_config(L_over_d=10.0, stiffness=1.0, n_target=None) -> RunConfig:
+    raw = {"run": {"name": "bench", "seed": 7},
+           "drum": {"R_over_d": 20.0, "L_over_d": L_over_d, "omega": 0.4},
+           "time": {"stiffness": stiffness}}
+    cfg = RunConfig(raw)
+    if n_target:  # the length that holds n_target grains
+        L = L_over_d * n_target / cfg.grain_count()
+        raw["drum"]["L_over_d"] = L
+        cfg = RunConfig(raw)
+    return cfg
+
+
+def _set_stiffness(engine: NativeEngine, stiff: list, s: float, dt: float):
+    """Scale every contact of the running engine to stiffness factor s (SPEC §5:
+    k_n → s k_n, γ_n → √s γ_n, k_t with k_n) from the s = 1 constants `stiff`."""
+    from . import _drumdem as E
+
+    def scaled(c):
+        return E.ContactParams(s * c.kn, math.sqrt(s) * c.gamma_n, c.gamma_t, c.mu, s * c.kt)
+
+    p = engine.sim.params
+    p.grain = [scaled(c) for c in stiff[0]]
+    p.wall = [scaled(c) for c in stiff[1]]
+    p.dt = dt
+    engine.sim.params = p
+
+
+def prepared_state(L_over_d: float, n_target=None, log=print) -> tuple[RunConfig, dict]:
+    """A flowing s = 1 state of the bench case (cached)."""
+    cfg = case_config(L_over_d, 1.0, n_target)
+    key = hashlib.sha256(json.dumps([cfg.hash(), DT, "v1"]).encode()).hexdigest()[:12]
+    path = CACHE / f"flowing-{key}.npz"
+    if path.exists():
+        with np.load(path) as z:
+            return cfg, {k: z[k] for k in z.files}
+    t0 = time.monotonic()
+    soft = case_config(cfg["drum"]["L_over_d"], 0.01)
+    log(f"bench: preparing a flowing drum, N = {cfg.grain_count()} (once; cached in {CACHE})")
+    eng = NativeEngine(soft, threads=None)
+    eng.fill(soft["run"]["seed"])
+    ke_limit = 1e-4 * soft.masses()[0] * 9.81 * soft.d
+    for _ in range(400):
+        if eng.diagnostics()["kinetic_energy"] / eng.n < ke_limit:
+            break
+        eng.advance(0.02)
+    eng.set_omega(0.4)
+    eng.advance(1.5)  # rotate until the surface reaches the dynamic angle and flows
+    # ramp to s = 1 at the s = 1 time step: s_k = 0.01^(1 - k/K)
+    ramp_steps, chunks = 20000, 100
+    hard = cfg.sim_params(1)
+    stiff = (hard.grain, hard.wall)
+    for k in range(1, chunks + 1):
+        _set_stiffness(eng, stiff, 0.01 ** (1 - k / chunks), DT)
+        eng.step(ramp_steps // chunks)
+    eng.advance(0.1)  # settle into the s = 1 flow
+    state = eng.state()
+    CACHE.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **state)
+    tmp.replace(path)
+    log(f"bench: prepared in {time.monotonic() - t0:.0f} s")
+    return cfg, state
+
+
+def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: int = 200) -> dict:
+    eng = NativeEngine(cfg, threads=threads)
+    p = eng.sim.params
+    p.dt, p.omega = DT, 0.4
+    eng.sim.params = p
+    eng.restore(state)
+    eng.set_omega(0.4)
+    eng.step(warmup)
+    d0 = eng.diagnostics()
+    t0 = time.perf_counter()
+    eng.step(steps)
+    sec = time.perf_counter() - t0
+    d1 = eng.diagnostics()
+    n = eng.n
+    return {"backend": "native", "threads": threads, "n": n, "steps": steps, "seconds": sec,
+            "particle_steps_per_s": n * steps / sec,
+            "L_over_d": cfg["drum"]["L_over_d"],
+            "rebuild_every": steps / max(1, d1["rebuilds"] - d0["rebuilds"]),
+            "contacts_per_grain": 2 * d1["grain_contacts"] / n,
+            "kinetic_energy_per_grain": d1["kinetic_energy"] / n}
+
+
+def machine() -> dict:
+    from .protocol import code_version, machine_info
+
+    return dict(machine_info(), code=code_version())

@@ -1,0 +1,144 @@
+"""One drum run end to end (issue 3): bad configs stop with exit 2 and one line naming the
+key, the value and the rule; a run writes every output; a run killed with SIGKILL and
+resumed gives the same result, bit for bit, as one never interrupted."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drumdem.config import RunConfig
+from drumdem.errors import InputError
+
+ROOT = Path(__file__).resolve().parents[1]
+DRUMDEM = str(ROOT / "drumdem")
+TINY = str(ROOT / "tests" / "data" / "tiny.toml")
+
+
+def drumdem(*args, **kw):
+    return subprocess.run([DRUMDEM, *args], capture_output=True, text=True, **kw)
+
+
+@pytest.mark.parametrize("override, key", [
+    ("drum.omegaa=0.2", "drum.omegaa"),                 # unknown key
+    ("drumm.omega=0.2", "drumm"),                       # unknown section
+    ("drum.omega='fast'", "drum.omega"),                # wrong type
+    ("drum.fill=1.5", "drum.fill"),                     # out of range
+    ("time.dt=1e-3", "time.dt"),                        # dt above t_c/10
+    ("contact.tangential='glue'", "contact.tangential"),
+    ("walls.plates.mu=-1", "walls.plates.mu"),
+    ("contact.dd.kn=0", "contact.dd.kn"),
+])
+def test_bad_config_exit_2_one_line(tmp_path, override, key):
+    r = drumdem("run", TINY, "--set", override, "--out", str(tmp_path / "o"))
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert key in lines[0]
+    assert not (tmp_path / "o").exists()  # nothing started
+
+
+def test_dt_rule_says_why():
+    with pytest.raises(InputError) as e:
+        RunConfig({"time": {"stiffness": 1.0, "dt": 2e-5}})
+    assert "t_c,min/10" in str(e.value)
+
+
+def test_missing_config_file(tmp_path):
+    r = drumdem("run", str(tmp_path / "nope.toml"))
+    assert r.returncode == 2 and "file not found" in r.stderr
+
+
+def test_derived_quantities():
+    cfg = RunConfig.from_file(TINY)
+    d = cfg.derived()
+    # SPEC §1: Λ⁴ = Fr (d/R) (R/L)⁴
+    assert d["Lambda"] ** 4 == pytest.approx(d["Fr"] * (cfg.d / cfg.R) * (cfg.R / cfg.L) ** 4, rel=1e-12)
+    # SPEC §3/§5: e_n(dd) = 0.642, t_c(dd) = 1.42e-4 s at s = 1 (here s = 0.01: t_c × 10)
+    assert d["contacts"]["dd"]["e_n"] == pytest.approx(0.6418, abs=1e-4)
+    assert d["contacts"]["dd"]["t_c"] == pytest.approx(1.419e-3, rel=1e-3)
+    assert d["dt"] == pytest.approx(d["contacts"]["ss"]["t_c"] / 50, rel=1e-12)
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "run"
+    r = drumdem("run", TINY, "--out", str(out), "--threads", "1", "--quiet")
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_run_writes_every_output(reference_run):
+    out = reference_run
+    for f in ("run.json", "config.json", "profile.csv", "surface_xz.csv", "flow.csv", "flow_layer.csv",
+              "snapshots.pvd", "drum.pvd", "side_view.png", "profile.png"):
+        assert (out / f).is_file(), f
+    assert len(list((out / "snapshots").glob("grains_*.vtu"))) == 2
+    assert not (out / "checkpoint.npz").exists()
+    rec = json.loads((out / "run.json").read_text())
+    for k in ("config", "derived", "code", "engine", "machine", "timings", "diagnostics", "fill_fraction"):
+        assert k in rec
+    assert rec["diagnostics"]["outside"] == 0
+    assert rec["protocol"]["samples"] == round(0.3 * 60)
+    # a 3 d long drum packs looser than φ_b = 0.6 next to its plates, so its surface-based
+    # fill fraction sits a little above the request (test_settled_bed checks 0.05 at L = 4 d)
+    assert abs(rec["fill_fraction"]["value"] - 0.5) < 0.08
+    assert rec["derived"]["N"] == rec["diagnostics"]["n"]
+
+
+def test_finished_run_is_not_overwritten(reference_run):
+    before = (reference_run / "run.json").read_bytes()
+    r = drumdem("run", TINY, "--out", str(reference_run), "--quiet")
+    assert r.returncode == 2 and "already holds a finished run" in r.stderr
+    assert (reference_run / "run.json").read_bytes() == before
+
+
+def test_resume_after_kill9_is_bit_identical(tmp_path, reference_run):
+    out = tmp_path / "killed"
+    cmd = [DRUMDEM, "run", TINY, "--out", str(out), "--threads", "1", "--quiet",
+           "--set", "output.checkpoint_interval=0.5"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = out / "checkpoint.npz"
+    # kill once a checkpoint of the rotating phase exists
+    deadline = time.time() + 300
+    killed = False
+    while time.time() < deadline and proc.poll() is None:
+        if ckpt.exists():
+            try:
+                with np.load(ckpt) as z:
+                    meta = json.loads(bytes(z["meta"]).decode())
+            except Exception:
+                meta = {}
+            if meta.get("phase") in ("spin", "window") and meta.get("chunk", 0) >= 3:
+                os.kill(proc.pid, signal.SIGKILL)
+                killed = True
+                break
+        time.sleep(0.05)
+    proc.wait()
+    assert killed, "the run finished before a rotating-phase checkpoint could be killed"
+    assert not (out / "run.json").exists()
+    r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    for f in ("profile.csv", "surface_xz.csv", "flow.csv"):
+        assert (out / f).read_bytes() == (reference_run / f).read_bytes(), f
+    rec = json.loads((out / "run.json").read_text())
+    assert rec["protocol"]["resumed"] >= 1
+
+
+def test_resume_refuses_other_config(tmp_path):
+    out = tmp_path / "x"
+    cmd = [DRUMDEM, "run", TINY, "--out", str(out), "--quiet", "--set", "output.checkpoint_interval=0.2"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "checkpoint.npz").exists():
+        time.sleep(0.05)
+    proc.kill()
+    proc.wait()
+    r = drumdem("run", TINY, "--out", str(out), "--resume", "--set", "drum.omega=0.5")
+    assert r.returncode == 2 and "different config" in r.stderr
+    assert (out / "checkpoint.npz").exists()  # nothing lost
