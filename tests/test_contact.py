@@ -60,8 +60,10 @@ def test_reference_ode_matches_closed_forms(pair):
     assert t == pytest.approx(tc_noclip(m), rel=1e-9)
     e, t = V.contact_ode(KN, GAMMA_N, m, clip=True)
     assert e == pytest.approx(e_clip(m), rel=1e-9)
-    assert e > e_noclip(m)              # clipping removes the attractive tail: less loss
-    assert t < tc_noclip(m) * 1.0 + 1e-12 or True
+    # Clipping removes the attractive tail, which both slows the separation (more loss)
+    # and delays it: clipped collisions are more elastic and shorter.
+    assert e > e_noclip(m)
+    assert t < tc_noclip(m)
 
 
 def test_engine_helpers_agree_with_the_formulas():
@@ -193,5 +195,6 @@ def test_grain_at_rest_on_a_wall_reaches_m_g_over_kn(wall, kind):
     x = sim.positions()[0]
     overlap = r - x[2] if wall == "plate" else math.hypot(x[0], x[1]) - (p.radius - r)
     assert V.grain_mass(2 * r) == pytest.approx(m, rel=1e-5)
-    assert overlap == pytest.approx(m * V.G / p.wall[0].kn, rel=1e-6)
+    kn = p.wall[1 if wall == "plate" else 0].kn
+    assert overlap == pytest.approx(m * V.G / kn, rel=1e-6)
     assert np.linalg.norm(sim.velocities()[0]) < 1e-9

@@ -117,9 +117,6 @@ class NativeEngine:
 
     def restore(self, state: dict):
         self.sim.load_state({k: np.asarray(v, dtype=float) for k, v in state.items()})
-        p = self.sim.params
-        p.omega = float(state.get("omega", p.omega))
-        self.sim.params = p
 
     def info(self) -> dict:
         from . import _drumdem as E

@@ -182,12 +182,14 @@ class DrumRun:
                 raise InputError("--resume", str(self.out),
                                  "the checkpoint was made by a different config (hash "
                                  f"{meta['config_hash']} vs {self.config.hash()})")
+            # Ω first: a parameter change invalidates the engine's cached forces, and the
+            # restored state must keep the checkpoint's own (bit-for-bit continuation)
+            self._omega = meta.pop("omega")
+            engine.set_omega(self._omega)
             engine.restore({k[len("engine_"):]: z[k] for k in z.files if k.startswith("engine_")})
             ps, fs = pickle.loads(bytes(z["measure"]))
         prof._acc.set_state(ps)
         flow._acc.set_state(fs)
-        self._omega = meta.pop("omega")
-        engine.set_omega(self._omega)
         meta.pop("config_hash")
         meta["resumed"] = meta.get("resumed", 0) + 1
         return meta

@@ -102,7 +102,7 @@ def contact_ode(kn, gamma_n, m_eff, clip, v0=1.0):
     released.terminal, released.direction = True, -1
 
     t_end = 20.0 * math.pi * math.sqrt(m_eff / kn)
-    # The force starts at γ_n v0 > 0; δ leaves 0 upwards, so start the δ = 0 event just after.
+    # δ leaves 0 upwards at t = 0, so the downward crossings below are the ends we want.
     sol = solve_ivp(rhs, (0.0, t_end), [0.0, v0], method="DOP853", rtol=1e-12, atol=1e-18 * v0,
                     events=[released] if clip else [separated], dense_output=False)
     if not sol.t_events[0].size:
@@ -154,8 +154,8 @@ def _contact_constants(p, pair):
 def collide(pair, clip, steps_per_contact=1000, v0=0.1, refine=100, threads=1):
     """One head-on collision in the engine, no gravity, paper constants.
 
-    Grains: ``i`` at the origin moving +x, ``j`` at +x moving −x, approach speed ``v0``, total
-    momentum zero, no walls. Wall: the grain falls on the end plate ``z = 0`` at rest (cylinder
+    Grains: ``i`` on the x axis moving +x, ``j`` beside it at +x moving −x, approach speed
+    ``v0``, total momentum zero, no walls. Wall: the grain falls on the end plate ``z = 0`` at rest (cylinder
     off). ``dt = t_c/steps_per_contact`` (t_c of that pair). The step in which the overlap
     ends is redone with ``dt/refine``, so the end of the contact (where, without clipping,
     the force jumps from −γ_n δ̇ to 0) is resolved to ``dt/refine``. Entry and exit times
@@ -290,7 +290,8 @@ def slide(wall, omega=None, wall_speed=0.5, mu=None, window=(0.002, 0.012), dt=2
 
     Returns a dict: ``accel`` [m/s²], ``expected`` (μ g), ``accel_vector`` (mean
     acceleration over the window, [m/s²]), ``slip_min`` [m/s], ``slip_viscous`` (μ m g/γ_t),
-    ``omega``, ``max_tangential_speed`` [m/s], ``direction`` (ê at the start)."""
+    ``omega``, ``max_tangential_speed`` [m/s], ``direction`` (ê at the start),
+    ``velocity_end``, ``position_end``, ``overlap`` (the initial δ = m g/k_n [m])."""
     p = _params(threads)
     p.block_rotations = True
     p.dt = dt
@@ -357,7 +358,8 @@ def slide(wall, omega=None, wall_speed=0.5, mu=None, window=(0.002, 0.012), dt=2
     return {"accel": slope, "expected": cp.mu * G, "accel_vector": acc_vec.tolist(),
             "slip_min": min(slips), "slip_viscous": viscous, "omega": omega,
             "direction": e0.tolist(), "max_tangential_speed": float(np.max(np.abs(vp))),
-            "mu": cp.mu, "velocity_end": vs[-1].tolist(), "overlap": delta}
+            "mu": cp.mu, "velocity_end": vs[-1].tolist(),
+            "position_end": sim.positions()[0].tolist(), "overlap": delta}
 
 
 def _check_slide(name, wall, threads=1):
@@ -556,13 +558,18 @@ CHECKS = _checks()
 
 def run_all(threads=1, progress=None):
     """Run every check (SPEC §11) and return the list of records. ``progress(name)`` is
-    called before each check, if given."""
+    called before each check, if given. A check that raises is recorded as failed, with
+    its ``error``."""
     records = []
     for name, fn in CHECKS:
         if progress is not None:
             progress(name)
         t0 = time.perf_counter()
-        rec = fn(threads=threads)
+        try:
+            rec = fn(threads=threads)
+        except Exception as err:  # a check that cannot run has failed; report, go on
+            rec = {"name": name, "measured": math.nan, "expected": math.nan, "pass": False,
+                   "tolerance": math.nan, "unit": "", "error": f"{type(err).__name__}: {err}"}
         rec["seconds"] = time.perf_counter() - t0
         records.append(rec)
     return records

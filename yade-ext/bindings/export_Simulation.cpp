@@ -154,10 +154,16 @@ void export_Simulation(py::module_& m) {
         .def("set_positions", [](Simulation& s, const Array& a) {
                  setVec3ById(s, a, s.x_, s.y_, s.z_);
                  s.requestRebuild();
+                 s.invalidateForces();
              })
-        .def("set_velocities", [](Simulation& s, const Array& a) { setVec3ById(s, a, s.vx_, s.vy_, s.vz_); })
-        .def("set_angular_velocities",
-             [](Simulation& s, const Array& a) { setVec3ById(s, a, s.wx_, s.wy_, s.wz_); })
+        .def("set_velocities", [](Simulation& s, const Array& a) {
+                 setVec3ById(s, a, s.vx_, s.vy_, s.vz_);
+                 s.invalidateForces();
+             })
+        .def("set_angular_velocities", [](Simulation& s, const Array& a) {
+                 setVec3ById(s, a, s.wx_, s.wy_, s.wz_);
+                 s.invalidateForces();
+             })
         .def("diagnostics", [](Simulation& s) {
                  const Diagnostics d = s.diagnostics();
                  py::dict o;

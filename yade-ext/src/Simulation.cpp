@@ -40,10 +40,31 @@ void checkParams(const SimParams& p) {
 
 Simulation::Simulation(const SimParams& params) : p_(params) { checkParams(p_); }
 
+namespace {
+bool sameContact(const ContactParams& a, const ContactParams& b) {
+    return a.kn == b.kn && a.gammaN == b.gammaN && a.gammaT == b.gammaT && a.mu == b.mu && a.kt == b.kt;
+}
+// Everything that changes a force (threads and the time step do not).
+bool sameForces(const SimParams& a, const SimParams& b) {
+    for (int k = 0; k < 3; ++k)
+        if (!sameContact(a.grain[k], b.grain[k]) || !sameContact(a.wall[k], b.wall[k])) return false;
+    return a.radius == b.radius && a.length == b.length && a.omega == b.omega &&
+           a.cylinder == b.cylinder && a.plates == b.plates && a.periodic == b.periodic &&
+           a.gx == b.gx && a.gy == b.gy && a.gz == b.gz && a.density == b.density && a.clip == b.clip &&
+           a.tangential == b.tangential && a.blockRotations == b.blockRotations;
+}
+}  // namespace
+
 void Simulation::setParams(const SimParams& params) {
     checkParams(params);
     const bool geometry = params.radius != p_.radius || params.length != p_.length ||
-                          params.periodic != p_.periodic || params.skin != p_.skin;
+                          params.periodic != p_.periodic || params.skin != p_.skin ||
+                          params.tangential != p_.tangential;
+    // The cached forces were computed with the old parameters: a change that moves a
+    // force makes the next step recompute them (an unchanged set, e.g. the same Ω set
+    // again after a checkpoint restore, keeps them, so a resumed run stays bit-identical).
+    if (!sameForces(params, p_)) forcesValid_ = false;
+    if (params.density != p_.density && !r_.empty()) throw std::invalid_argument("density cannot change once grains exist");
     p_ = params;
     if (geometry) rebuildPending_ = true;
 }

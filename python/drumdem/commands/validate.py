@@ -59,16 +59,20 @@ def run(args):
                      r.get("unit", "") or "-", "PASS" if r["pass"] else "FAIL"))
     widths = [max(len(row[k]) for row in rows) for k in range(len(rows[0]))]
     for i, row in enumerate(rows):
-        print("  ".join(c.ljust(w) if k == 0 else c.rjust(w) for k, (c, w) in enumerate(zip(row, widths))))
+        print("  ".join(c.ljust(w) if k == 0 else c.rjust(w)
+                        for k, (c, w) in enumerate(zip(row, widths))))
         if i == 0:
             print("  ".join("-" * w for w in widths))
     energy = next((r for r in records if r["name"] == "energy_drift"), None)
-    if energy is not None:
+    if energy is not None and "error" not in energy:
         print(f"energy_drift: |<E>_last 1% - <E>_first 1%| / E0 over {energy['steps']} steps, "
               f"N = {energy['n']}, dt = {energy['dt']:.4g} s; peak-to-peak "
               f"{energy['peak_to_peak']:.2e}; the same change over the kinetic energy "
               f"{energy['drift_over_kinetic']:.2e} (kinetic fraction of E0 "
               f"{energy['kinetic_fraction']:.3g}, contacts kept {energy['contacts_kept']:.1%})")
+    for r in records:
+        if "error" in r:
+            print(f"{r['name']}: {r['error']}")
     failed = [r["name"] for r in records if not r["pass"]]
     print(f"{len(records) - len(failed)}/{len(records)} checks passed"
           + (f"; failed: {', '.join(failed)}" if failed else ""))

@@ -116,6 +116,8 @@ public:
 
     /// Forces the next step to rebuild (and re-sort) first.
     void requestRebuild() { rebuildPending_ = true; }
+    /// State changed from outside (positions, velocities): recompute forces before stepping.
+    void invalidateForces() { forcesValid_ = false; }
 
 private:
     void rebuild();              // sort by cell, then build the list from the new positions
