@@ -1,0 +1,75 @@
+"""./drumdem study STUDY.toml [--jobs N] [--threads T] [--scheduler ADDRESS] [--out DIR]
+[--set key=value]... [--dry-run] [--only-summary] (SPEC §11): a series of runs expanded
+from a study file, resumable; a summary table and figures comparing the runs and the model.
+
+Runs go to DIR/<slug>-<hash> (default DIR: results/<study name>); complete runs are
+skipped, interrupted ones resumed, so the same command continues a killed study. Exit 0 when
+every run is complete, 1 when some failed (listed), 2 for bad input."""
+from pathlib import Path
+
+
+def register(sub):
+    p = sub.add_parser("study", help="a series of runs from a study file, with summary and figures",
+                       description=__doc__)
+    p.add_argument("study", help="study file (TOML): run-config tables plus a [study] table")
+    p.add_argument("--jobs", type=int, help="runs in parallel (default: study.jobs, else 1; with "
+                                            "--scheduler: at most this many tasks in flight)")
+    p.add_argument("--threads", type=int, help="threads per run (default: study.threads, else "
+                                               "cores / jobs; 0: the engine's choice)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on a Dask distributed cluster (e.g. tcp://host:8786); the workers "
+                        "must see the run folders and this source tree at the same paths")
+    p.add_argument("--out", help="study folder (default: results/<study name>)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key in every run (not a swept key), repeatable")
+    p.add_argument("--dry-run", action="store_true", help="list the expanded runs and their state; run nothing")
+    p.add_argument("--only-summary", action="store_true",
+                   help="run nothing; rewrite summary and figures from the complete runs")
+    p.set_defaults(func=main)
+
+
+def main(args):
+    from ..config import parse_override
+    from ..errors import InputError
+    from ..study import Study, point_status, run_study, summarize
+
+    if args.jobs is not None and args.jobs < 1:
+        raise InputError("--jobs", args.jobs, "must be >= 1")
+    if args.threads is not None and args.threads < 0:
+        raise InputError("--threads", args.threads, "must be >= 0 (0: the engine's choice)")
+    if args.dry_run and args.only_summary:
+        raise InputError("--dry-run", True, "cannot be combined with --only-summary")
+    overrides = [parse_override(s) for s in args.overrides]
+    study = Study.from_file(args.study, overrides)
+    root = Path(args.out) if args.out else study.default_root()
+
+    if args.dry_run:
+        print(f"study {study.name}: {len(study.points)} run(s) -> {root}"
+              + (f"\n  {study.description.strip().splitlines()[0]}" if study.description.strip() else ""))
+        print(f"  {'#':>3}  {'state':8} {'N':>7} {'Λ':>6} {'Fr':>8}  folder  [label]")
+        for p in study.points:
+            folder = study.folder(p, root)
+            st = point_status(folder, p.hash)
+            d = p.config.derived()
+            print(f"  {p.index:>3}  {st:8} {d['N']:>7} {d['Lambda']:>6.3f} {d['Fr']:>8.2e}  {folder.name}  [{p.label}]")
+        return 0
+
+    def log(msg):
+        print(msg, flush=True)
+
+    outcomes = None
+    if not args.only_summary:
+        outcomes = run_study(study, root, jobs=args.jobs, threads=args.threads,
+                             scheduler=args.scheduler, log=log)
+    summary = summarize(study, root, outcomes, log=log)
+    figs = [f"{k}: {v['file']}" if "file" in v else f"{k}: {v.get('skipped') or v.get('error')}"
+            for k, v in summary["figures"].items()]
+    print(f"summary: {root}/summary.csv, {root}/summary.json" + ("".join(f"\n  {f}" for f in figs)))
+    bad = summary["failed"] + summary["incomplete"]
+    if bad:
+        print(f"{len(bad)} of {summary['total']} run(s) not complete:")
+        for b in bad:
+            print(f"  point {b['point']} {b['folder']}: {b['status']}" + (f": {b['error']}" if b.get("error") else ""))
+        return 1
+    print(f"all {summary['total']} run(s) complete")
+    return 0
