@@ -273,8 +273,14 @@ class RunConfig:
     def hash(self) -> str:
         """Short hash of the physics and protocol (not of output/engine settings, which do
         not change the result)."""
-        phys = {k: v for k, v in self.data.items() if k not in ("output", "engine")}
+        phys = {k: copy.deepcopy(v) for k, v in self.data.items() if k not in ("output", "engine")}
         phys["run"] = {k: v for k, v in phys["run"].items() if k != "name"}
+        # per-pair / per-wall tables resolved, so an explicit value equal to the inherited
+        # one (walls.plates.mu = 0.3 when contact.mu = 0.3) hashes the same: same physics
+        for sec, subs in SUBTABLES.items():
+            for sub in subs:
+                phys[sec][sub] = {k: v for k, v in {**{k: self["contact"][k] for k in CONTACT_KEYS},
+                                                    **self[sec][sub]}.items()}
         blob = json.dumps(phys, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:10]
 
