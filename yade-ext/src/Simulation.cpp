@@ -231,10 +231,12 @@ int Simulation::cellOf(double x, double y, double z) const {
 }
 
 void Simulation::permute(const std::vector<std::size_t>& order) {
+    const std::size_t n = order.size();
     auto apply = [&](auto& v) {
         using V = std::decay_t<decltype(v)>;
         V out(v.size());
-        for (std::size_t a = 0; a < order.size(); ++a) out[a] = v[order[a]];
+#pragma omp parallel for schedule(static) num_threads(p_.threads)
+        for (std::size_t a = 0; a < n; ++a) out[a] = v[order[a]];
         v.swap(out);
     };
     for (auto* v : {&r_, &m_, &invM_, &invI_, &x_, &y_, &z_, &vx_, &vy_, &vz_, &wx_, &wy_, &wz_,
@@ -289,7 +291,7 @@ void Simulation::buildNeighbourList() {
     std::vector<std::int32_t> rows, counts(n, 0);
     for (;;) {
         const int stride = maxNbr_;
-        rows.assign(n * std::size_t(stride), 0);
+        rows.resize(n * std::size_t(stride));  // every used entry is written below
         int overflow = 0;
 #pragma omp parallel for schedule(static) num_threads(p_.threads) reduction(max : overflow)
         for (std::size_t i = 0; i < n; ++i) {
@@ -359,7 +361,7 @@ void Simulation::buildNeighbourList() {
         pairF_.assign(nbr_.size(), Vec3::Zero());
         pairC_.assign(nbr_.size(), Vec3::Zero());
     } else {
-        pairBuf_.assign(nbr_.size(), PairResult{});
+        pairBuf_.resize(nbr_.size());  // pass A writes every slot before pass B reads it
     }
     ++rebuilds_;
 }
