@@ -10,7 +10,7 @@ endif()
 # Bit-for-bit reproducibility: no contraction into FMA that could differ between code paths.
 target_compile_options(drumdem_core PUBLIC -ffp-contract=off)
 # sqrt need not set errno: lets the pair pass vectorize (IEEE results unchanged).
-target_compile_options(drumdem_core PRIVATE -fno-math-errno)
+target_compile_options(drumdem_core PRIVATE -fno-math-errno -fno-trapping-math)
 
 file(GLOB DRUMDEM_BINDING_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/bindings/*.cpp)
 pybind11_add_module(_drumdem ${DRUMDEM_BINDING_SOURCES})
