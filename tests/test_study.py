@@ -243,7 +243,7 @@ def test_every_study_file_expands(path):
     else:
         assert all(p.config["time"]["stiffness"] in (0.01, 1.0) for p in s.points)
     lams = {round(p.config.lam(), 3) for p in s.points}
-    expected = {"fig2": {0.428}, "fig4": {0.428, 0.214, 0.107, 0.053, 0.0}, "fig5": {0.302},
+    expected = {"fig2": {0.428}, "fig2_fast": {0.855}, "fig4": {0.428, 0.214, 0.107, 0.053, 0.0}, "fig5": {0.302},
                 "stiffness": {0.302}, "paper-fig2": {0.428}, "paper-fig4": {0.302, 0.06, 0.01},
                 "paper-fig5": {0.302}}[s.name]
     assert lams == expected

@@ -56,7 +56,7 @@ def _set_stiffness(engine: NativeEngine, stiff: list, s: float, dt: float):
     engine.sim.params = p
 
 
-def prepared_state(L_over_d: float, n_target=None, log=print) -> tuple[RunConfig, dict]:
+def prepared_state(L_over_d: float, n_target=None, log=print, threads=None) -> tuple[RunConfig, dict]:
     """A flowing s = 1 state of the bench case (cached)."""
     cfg = case_config(L_over_d, 1.0, n_target)
     key = hashlib.sha256(json.dumps([cfg.hash(), DT, "v1"]).encode()).hexdigest()[:12]
@@ -67,7 +67,7 @@ def prepared_state(L_over_d: float, n_target=None, log=print) -> tuple[RunConfig
     t0 = time.monotonic()
     soft = case_config(cfg["drum"]["L_over_d"], 0.01)
     log(f"bench: preparing a flowing drum, N = {cfg.grain_count()} (once; cached in {CACHE})")
-    eng = NativeEngine(soft, threads=None)
+    eng = NativeEngine(soft, threads=threads)
     eng.fill(soft["run"]["seed"])
     ke_limit = 1e-4 * soft.masses()[0] * 9.81 * soft.d
     for _ in range(400):
