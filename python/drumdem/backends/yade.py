@@ -100,6 +100,16 @@ def import_yade(threads: int | None = None):
                            "python3-yade, see scripts/setup.sh)")
     if YADE_PY not in sys.path:
         sys.path.insert(0, YADE_PY)
+    # libgomp reads OMP_NUM_THREADS once, when it is loaded: if drumdem's native module (or
+    # anything else using OpenMP) came first, the variable set above is ignored and YADE
+    # would run every parallel region on all cores (measured: 2 threads spinning against
+    # each other and other jobs on a loaded 2-core machine, 20× slower). Set the
+    # default explicitly; the native engine passes its own thread count to every region.
+    want = int(os.environ["OMP_NUM_THREADS"])
+    with contextlib.suppress(OSError, AttributeError, ValueError):
+        import ctypes
+
+        ctypes.CDLL("libgomp.so.1").omp_set_num_threads(want)
     flags = sys.getdlopenflags()
     try:
         with contextlib.redirect_stdout(sys.stderr):
@@ -303,15 +313,14 @@ class YadeEngine:
             self._mat["plates"] = material("plates", "plates")
         phi = lambda which: math.atan(cfg.contact(which)["mu"])  # noqa: E731
         m = self._mat
-        matches = [(m["large"], m["large"], phi("dd")), (m["large"], m["small"], phi("ds")),
-                   (m["small"], m["small"], phi("ss")),
-                   (m["large"], m["cylinder"], phi("cylinder")), (m["small"], m["cylinder"], phi("cylinder"))]
+        pairs = [("large", "large", phi("dd")), ("large", "small", phi("ds")), ("small", "small", phi("ss")),
+                 ("large", "cylinder", phi("cylinder")), ("small", "cylinder", phi("cylinder"))]
         if not self.periodic:
-            matches += [(m["large"], m["plates"], phi("plates")), (m["small"], m["plates"], phi("plates")),
-                        (m["cylinder"], m["plates"], 0.0)]
-        self.friction_angles = {f"{a}-{b}": v for a, b, v in matches}
+            pairs += [("large", "plates", phi("plates")), ("small", "plates", phi("plates")),
+                      ("cylinder", "plates", 0.0)]
+        self.friction_angles = {f"{a}-{b}": v for a, b, v in pairs}
         # algo='val': a pair missing from the list gets `val` instead of aborting the process
-        frict = W.MatchMaker(matches=matches, algo="val", val=phi("dd"))
+        frict = W.MatchMaker(matches=[(m[a], m[b], v) for a, b, v in pairs], algo="val", val=phi("dd"))
 
         if self.periodic:
             O.periodic = True
@@ -359,8 +368,9 @@ class YadeEngine:
             elif isinstance(e, W.NewtonIntegrator):
                 self._newton = e
 
-    def add_grains(self, positions, radii, kinds, velocities=None):
-        """Append grains (positions (n, 3) [m], radii [m], kinds 0 = d / 1 = small) in id order."""
+    def add_grains(self, positions, radii, kinds, velocities=None, angular_velocities=None):
+        """Append grains (positions (n, 3) [m], radii [m], kinds 0 = d / 1 = small, optional
+        velocities [m/s] and angular velocities [rad/s]) in id order."""
         from yade import utils
 
         positions = np.asarray(positions, float).reshape(-1, 3)
@@ -373,6 +383,8 @@ class YadeEngine:
                                  material=self._mat["large" if kd == 0 else "small"])
                 if velocities is not None:
                     b.state.vel = tuple(float(c) for c in velocities[k])
+                if angular_velocities is not None:
+                    b.state.angVel = tuple(float(c) for c in angular_velocities[k])
                 ids.append(O.bodies.append(b))
             self._gids.extend(ids)
             self._radii = np.concatenate([self._radii, radii])
@@ -540,8 +552,11 @@ class YadeEngine:
         self._diag_cache = (key, d)
         return dict(d)
 
-    def reset_max_overlap_seen(self):
+    def reset_max_overlap(self):
+        """Start a new "largest overlap seen" (the protocol does it when the drum starts)."""
         self._max_overlap_seen = 0.0
+
+    reset_max_overlap_seen = reset_max_overlap
 
     # -- checkpoints -----------------------------------------------------------------------
     def state(self) -> dict:
