@@ -1001,14 +1001,7 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print) ->
     return summary
 
 
-def _jsonable(v):
-    if isinstance(v, (np.floating, np.integer)):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, Path):
-        return str(v)
-    raise TypeError(f"not JSON serialisable: {type(v)}")
+from .protocol import _jsonable  # noqa: E402  (one JSON encoder for every record)
 
 
 # -- figures -------------------------------------------------------------------------------

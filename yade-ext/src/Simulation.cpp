@@ -426,6 +426,51 @@ bool Simulation::needRebuild() {
 // ------------------------------------------------------------------------------------
 // Forces (SPEC §3, §4). Each grain gathers its own contacts from the full list.
 
+namespace {
+
+// Grain i against the analytic walls (SPEC §4): bodies of infinite mass and radius moving
+// rigidly at Ω ẑ × c, under the same law as a grain pair. Adds to f and t; xiw holds the
+// grain's three wall springs (spring–slider only; reset when a contact opens).
+template <bool Slider>
+inline void wallForces(const SimParams& p, const ContactParams* wallP, const Vec3& pi, const Vec3& vi,
+                       const Vec3& wi, double ri, Vec3* xiw, Vec3& f, Vec3& t, double& deepest) {
+    const double W = p.omega, R = p.radius, L = p.length, dt = p.dt;
+    const bool clip = p.clip;
+    auto wall = [&](int w, const Vec3& nrm, double delta) {
+        const Vec3 c = pi + (ri - delta) * nrm;  // the wall's material point
+        const Vec3 vw(-W * c.y(), W * c.x(), 0.0);
+        const Vec3 vrel = vi + (ri * wi).cross(nrm) - vw;
+        const double vn = vrel.dot(nrm);
+        const ContactParams& cp = wallP[w];
+        const double fn = normalForce(cp, delta, vn, clip);
+        const Vec3 vt = vrel - vn * nrm;
+        Vec3 ft;
+        if constexpr (Slider) ft = springSlider(cp, nrm, vt, fn, dt, xiw[w]);
+        else ft = regularizedCoulomb(cp, vt, fn);
+        f += -fn * nrm + ft;
+        t += ri * nrm.cross(ft);
+        deepest = std::max(deepest, delta);
+    };
+    if (p.cylinder) {
+        const double rho2 = pi.x() * pi.x() + pi.y() * pi.y();
+        const double lim = R - ri;
+        if (rho2 > lim * lim && rho2 > 0.0) {
+            const double rho = std::sqrt(rho2);
+            wall(Cylinder, Vec3(pi.x() / rho, pi.y() / rho, 0.0), rho - lim);
+        } else if constexpr (Slider) {
+            xiw[Cylinder].setZero();
+        }
+    }
+    if (p.plates) {
+        if (pi.z() < ri) wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
+        else if constexpr (Slider) xiw[PlateBottom].setZero();
+        if (pi.z() > L - ri) wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
+        else if constexpr (Slider) xiw[PlateTop].setZero();
+    }
+}
+
+}  // namespace
+
 void Simulation::packState() {
     const std::size_t n = size();
     packPos_.resize(n);
@@ -453,8 +498,8 @@ template <bool Periodic>
 void Simulation::computeForcesFlat() {
     const std::size_t n = size();
     const std::size_t nslot = nbr_.size();
-    const bool clip = p_.clip, cylinder = p_.cylinder, plates = p_.plates;
-    const double L = p_.length, halfL = 0.5 * L, R = p_.radius, W = p_.omega;
+    const bool clip = p_.clip;
+    const double L = p_.length, halfL = 0.5 * L;
     const double gx = p_.gx, gy = p_.gy, gz = p_.gz;
     double KN[3], GN[3], GT[3], MU[3];
     for (int k = 0; k < 3; ++k) {
@@ -527,30 +572,7 @@ void Simulation::computeForcesFlat() {
         Vec3 f(mi * gx, mi * gy, mi * gz);
         Vec3 t = Vec3::Zero();
         double deepest = 0.0;
-        auto wall = [&](int w, const Vec3& nrm, double delta) {
-            const Vec3 c = pi + (ri - delta) * nrm;  // the wall's material point
-            const Vec3 vw(-W * c.y(), W * c.x(), 0.0);
-            const Vec3 vrel = vi + (ri * wi).cross(nrm) - vw;
-            const double vn = vrel.dot(nrm);
-            const ContactParams& cp = wallP[w];
-            const double fn = normalForce(cp, delta, vn, clip);
-            const Vec3 ft = regularizedCoulomb(cp, vrel - vn * nrm, fn);
-            f += -fn * nrm + ft;
-            t += ri * nrm.cross(ft);
-            deepest = std::max(deepest, delta);
-        };
-        if (cylinder) {
-            const double rho2 = pi.x() * pi.x() + pi.y() * pi.y();
-            const double lim = R - ri;
-            if (rho2 > lim * lim && rho2 > 0.0) {
-                const double rho = std::sqrt(rho2);
-                wall(Cylinder, Vec3(pi.x() / rho, pi.y() / rho, 0.0), rho - lim);
-            }
-        }
-        if (plates) {
-            if (pi.z() < ri) wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
-            if (pi.z() > L - ri) wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
-        }
+        wallForces<false>(p_, wallP, pi, vi, wi, ri, nullptr, f, t, deepest);
         Vec3 c = Vec3::Zero();
         for (std::int32_t s = START[i]; s < START[i + 1]; ++s) {
             f += Vec3(PR[s].fx, PR[s].fy, PR[s].fz);
@@ -577,8 +599,8 @@ void Simulation::computeForcesFlat() {
 template <bool Periodic, bool Slider>
 void Simulation::computeForcesImpl() {
     const std::size_t n = size();
-    const bool clip = p_.clip, cylinder = p_.cylinder, plates = p_.plates;
-    const double L = p_.length, halfL = 0.5 * L, R = p_.radius, W = p_.omega, dt = p_.dt;
+    const bool clip = p_.clip;
+    const double L = p_.length, halfL = 0.5 * L, dt = p_.dt;
     const double gx = p_.gx, gy = p_.gy, gz = p_.gz;
     const ContactParams grainP[3] = {p_.grain[0], p_.grain[1], p_.grain[2]};
     const ContactParams wallP[3] = {p_.wall[0], p_.wall[1], p_.wall[2]};
@@ -656,38 +678,7 @@ void Simulation::computeForcesImpl() {
             t += ri * c;
             deepest = std::max(deepest, delta);
         }
-        // Walls: infinite mass and radius, moving rigidly at Ω ẑ × c (SPEC §4).
-        auto wall = [&](int w, const Vec3& nrm, double delta) {
-            const Vec3 c = pi + (ri - delta) * nrm;  // the wall's material point
-            const Vec3 vw(-W * c.y(), W * c.x(), 0.0);
-            const Vec3 vrel = vi + (ri * wi).cross(nrm) - vw;
-            const double vn = vrel.dot(nrm);
-            const ContactParams& cp = wallP[w];
-            const double fn = normalForce(cp, delta, vn, clip);
-            const Vec3 vt = vrel - vn * nrm;
-            Vec3 ft;
-            if constexpr (Slider) ft = springSlider(cp, nrm, vt, fn, dt, XIW[3 * i + w]);
-            else ft = regularizedCoulomb(cp, vt, fn);
-            f += -fn * nrm + ft;
-            t += ri * nrm.cross(ft);
-            deepest = std::max(deepest, delta);
-        };
-        if (cylinder) {
-            const double rho2 = pi.x() * pi.x() + pi.y() * pi.y();
-            const double lim = R - ri;
-            if (rho2 > lim * lim && rho2 > 0.0) {
-                const double rho = std::sqrt(rho2);
-                wall(Cylinder, Vec3(pi.x() / rho, pi.y() / rho, 0.0), rho - lim);
-            } else if constexpr (Slider) {
-                XIW[3 * i + Cylinder].setZero();
-            }
-        }
-        if (plates) {
-            if (pi.z() < ri) wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
-            else if constexpr (Slider) XIW[3 * i + PlateBottom].setZero();
-            if (pi.z() > L - ri) wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
-            else if constexpr (Slider) XIW[3 * i + PlateTop].setZero();
-        }
+        wallForces<Slider>(p_, wallP, pi, vi, wi, ri, Slider ? &XIW[3 * i] : nullptr, f, t, deepest);
         FX[i] = f.x(); FY[i] = f.y(); FZ[i] = f.z();
         TX[i] = t.x(); TY[i] = t.y(); TZ[i] = t.z();
         worst = std::max(worst, deepest);
