@@ -702,19 +702,24 @@ void Simulation::computeForcesImpl() {
     maxOverlapSeen_ = std::max(maxOverlapSeen_, worst);
 }
 
+// One grain's half kick (steps 1 and 5): v += F/m h, ω += T/I h (ω held at 0 if blocked).
+inline void Simulation::kickGrain(std::size_t i, double h, bool rot) {
+    const double a = h * invM_[i];
+    vx_[i] += a * fx_[i]; vy_[i] += a * fy_[i]; vz_[i] += a * fz_[i];
+    if (rot) {
+        const double b = h * invI_[i];
+        wx_[i] += b * tx_[i]; wy_[i] += b * ty_[i]; wz_[i] += b * tz_[i];
+    } else {
+        wx_[i] = wy_[i] = wz_[i] = 0.0;
+    }
+}
+
 void Simulation::kick(double h) {
     const std::size_t n = size();
     const bool rot = !p_.blockRotations;
 #pragma omp parallel for schedule(static) num_threads(p_.threads)
     for (std::size_t i = 0; i < n; ++i) {
-        const double a = h * invM_[i];
-        vx_[i] += a * fx_[i]; vy_[i] += a * fy_[i]; vz_[i] += a * fz_[i];
-        if (rot) {
-            const double b = h * invI_[i];
-            wx_[i] += b * tx_[i]; wy_[i] += b * ty_[i]; wz_[i] += b * tz_[i];
-        } else {
-            wx_[i] = wy_[i] = wz_[i] = 0.0;
-        }
+        kickGrain(i, h, rot);
     }
 }
 
@@ -749,14 +754,7 @@ bool Simulation::kickDrift(double h) {
     double worst = 0.0;
 #pragma omp parallel for schedule(static) num_threads(p_.threads) reduction(max : worst)
     for (std::size_t i = 0; i < n; ++i) {
-        const double a = h * invM_[i];
-        vx_[i] += a * fx_[i]; vy_[i] += a * fy_[i]; vz_[i] += a * fz_[i];
-        if (rot) {
-            const double b = h * invI_[i];
-            wx_[i] += b * tx_[i]; wy_[i] += b * ty_[i]; wz_[i] += b * tz_[i];
-        } else {
-            wx_[i] = wy_[i] = wz_[i] = 0.0;
-        }
+        kickGrain(i, h, rot);
         x_[i] += dt * vx_[i];
         y_[i] += dt * vy_[i];
         z_[i] += dt * vz_[i];

@@ -130,6 +130,7 @@ private:
     template <bool Periodic>
     void computeForcesFlat();
     void kick(double h);
+    void kickGrain(std::size_t i, double h, bool rot);
     bool needRebuild();
     void setupGrid(const std::vector<double>& xs, const std::vector<double>& ys,
                    const std::vector<double>& zs);
