@@ -1045,6 +1045,16 @@ def _savefig(fig, path):
     return str(Path(path).name)
 
 
+def _reduced_axes(ax):
+    """The drum in reduced units: unit circle, equal aspect, x̃ and ỹ labels."""
+    _circle(ax)
+    ax.set_xlim(-1.05, 1.05)
+    ax.set_ylim(-1.05, 1.05)
+    ax.set_aspect("equal")
+    ax.set_xlabel(r"$\tilde x = x/R$")
+    ax.set_ylabel(r"$\tilde y = y/R$")
+
+
 def _circle(ax, **kw):
     t = np.linspace(0, 2 * np.pi, 361)
     ax.plot(np.cos(t), np.sin(t), **{"color": "0.6", "lw": 0.8, **kw})
@@ -1134,12 +1144,7 @@ def fig_series(ctx, series="Lambda"):
             flat = ctx.jf.y0[k] + ctx.jf.mu_i * pr.x
             ax2.plot(pr.x, pr.y - flat, "o", ms=2.5, color=c, label=lab)
             ax2.plot(xs, ym - (ctx.jf.y0[k] + ctx.jf.mu_i * xs), "-", color=c, lw=1.2)
-    _circle(ax)
-    ax.set_xlim(-1.05, 1.05)
-    ax.set_ylim(-1.05, 1.05)
-    ax.set_aspect("equal")
-    ax.set_xlabel(r"$\tilde x = x/R$")
-    ax.set_ylabel(r"$\tilde y = y/R$")
+    _reduced_axes(ax)
     ax.legend(fontsize=7, loc="upper left", title=f"series: {series}", title_fontsize=7)
     ax.set_title(f"{ctx.study.name}: free surface; lines: {ctx.jf_title()}", fontsize=8)
     ax2.axhline(0, color="0.6", lw=0.8)
@@ -1216,12 +1221,7 @@ def fig_collapse(ctx, tolerance=0.005):
         results.append(res)
         ctx.log(f"collapse at Λ = {lam:.3f} ({len(grp)} runs): spread {c['spread']:.4f} R, separation "
                 f"{c['separation']:.4f} R from {ref_text}, ratio {c['ratio']:.3f}")
-        _circle(ax)
-        ax.set_xlim(-1.05, 1.05)
-        ax.set_ylim(-1.05, 1.05)
-        ax.set_aspect("equal")
-        ax.set_xlabel(r"$\tilde x = x/R$")
-        ax.set_ylabel(r"$\tilde y = y/R$")
+        _reduced_axes(ax)
         ax.legend(fontsize=7, loc="upper left")
         ax.set_title(f"Λ = {lam:.3f}: spread {c['spread']:.4f} R vs separation {c['separation']:.4f} R\n"
                      f"({ref_text})", fontsize=8)
