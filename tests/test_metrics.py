@@ -9,7 +9,7 @@ import pytest
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(REPO, "python"))
 
-from drumdem.metrics import (collapse, collapse_separation, collapse_spread,  # noqa: E402
+from drumdem.metrics import (collapse, collapse_separation, collapse_spread, measured_shear,  # noqa: E402
                              line_slope, model_s_index, predicted_s_index, s_index)
 from drumdem.model import LambdaModel  # noqa: E402
 
@@ -91,3 +91,21 @@ def test_equal_beta_collapses_and_different_beta_separates():
     assert res["spread"] < 1e-10
     assert res["separation"] > 1e-3
     assert res["ratio"] < 1e-6
+
+
+def test_measured_shear_constant_and_lambda_a():
+    # γ̇ = a sqrt(g/d) with a = 0.25 where measured: Λ_a = Λ / sqrt(a) = 2 Λ (SPEC §8). Bins
+    # beyond |x̃| = 0.5, NaN, or with no layer (γ̇ ≤ 0) must not enter the medians.
+    d, g, lam = 0.002, 9.81, 0.3
+    x = np.linspace(-0.975, 0.975, 40)
+    gd = np.full(x.size, 0.25 * math.sqrt(g / d))
+    h = np.full(x.size, 5 * d)
+    gd[np.abs(x) > 0.5] = 100.0
+    gd[[18, 21]] = np.nan
+    gd[19] = -1.0
+    m = measured_shear(x, h, gd, d=d, lam=lam, g=g)
+    assert m.n_bins == int((np.abs(x) <= 0.5).sum()) - 3
+    assert m.a == pytest.approx(0.25, rel=1e-12) and m.lambda_a == pytest.approx(2 * lam, rel=1e-12)
+    assert m.h == pytest.approx(5 * d, rel=1e-12)
+    none = measured_shear(x, h, np.full(x.size, np.nan), d=d, lam=lam)
+    assert none.n_bins == 0 and math.isnan(none.lambda_a)

@@ -7,6 +7,7 @@ import contextlib
 import csv
 import glob
 import json
+import math
 import os
 import signal
 import socket
@@ -244,6 +245,7 @@ def test_every_study_file_expands(path):
         assert all(p.config["time"]["stiffness"] in (0.01, 1.0) for p in s.points)
     lams = {round(p.config.lam(), 3) for p in s.points}
     expected = {"fig2": {0.428}, "fig2_fast": {0.855}, "fig4": {0.428, 0.214, 0.107, 0.053, 0.0}, "fig5": {0.302},
+                "fig5_fast": {0.855, 0.428},
                 "stiffness": {0.302}, "paper-fig2": {0.428}, "paper-fig4": {0.302, 0.06, 0.01},
                 "paper-fig5": {0.302}}[s.name]
     assert lams == expected
@@ -330,6 +332,12 @@ def test_study_runs_skips_complete_and_reports_a_failed_run(tmp_path):
                 "eq1_mu_w", "max_overlap_over_d", "fill_fraction", "wall_time_s", "folder"):
         assert rows[0][col] != "", col
     assert float(rows[0]["Lambda"]) == pytest.approx(s.points[0].config.lam())
+    for row in rows[:2]:  # S = s_c / s_e - 1 (SPEC §9), from the two slopes reported beside it
+        assert float(row["S"]) == pytest.approx(float(row["slope_centre"]) / float(row["slope_edge"]) - 1, rel=1e-9)
+        # the measured shear constant: Λ_a = Λ/√a with a = γ̇/√(g/d) (SPEC §8)
+        a = float(row["shear_rate"]) / math.sqrt(9.81 / s.points[0].config.d)
+        assert float(row["a_measured"]) == pytest.approx(a, rel=1e-9)
+        assert float(row["Lambda_a"]) == pytest.approx(float(row["Lambda"]) / math.sqrt(a), rel=1e-9)
     summ = json.loads((out / "summary.json").read_text())
     assert summ["complete"] == 2 and [f["point"] for f in summ["failed"]] == [2]
     assert summ["joint_fit"]["mu_i"] is not None

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["SIndex", "line_slope", "s_index", "model_s_index", "predicted_s_index",
-           "collapse_spread", "collapse_separation", "collapse"]
+           "collapse_spread", "collapse_separation", "collapse", "MeasuredShear", "measured_shear"]
 
 CENTER = 0.25       # |x̃| ≤ CENTER: the window of s_c
 EDGE = (0.5, 0.8)   # EDGE[0] ≤ |x̃| ≤ EDGE[1]: the window of s_e
@@ -207,3 +207,32 @@ def collapse(profiles, others, *, x_max=COLLAPSE_X_MAX, n_grid=161):
     sep = collapse_separation(profiles, others, x_max=x_max, n_grid=n_grid)
     return {"spread": spread, "separation": sep,
             "ratio": spread / sep if sep > 0 else math.inf}
+
+
+SHEAR_X_MAX = 0.5   # |x̃| ≤ SHEAR_X_MAX: where the measured shear rate and h are taken
+
+
+@dataclass(frozen=True)
+class MeasuredShear:
+    """The model's one free kinematic assumption measured (SPEC §8): the surface shear rate
+    γ̇ = a sqrt(g/d) with a constant ``a`` (paper: a = 1). From a run's flowing layer:
+    the medians of γ̇ and h over |x̃| ≤ :data:`SHEAR_X_MAX`, ``a = γ̇ / sqrt(g/d)`` and the
+    model's parameter with that ``a``, Λ_a = Λ / sqrt(a). Runs at equal Λ collapse in the
+    model only if they also share ``a``; NaN where the layer was not measured."""
+
+    shear_rate: float
+    h: float
+    n_bins: int
+    a: float
+    lambda_a: float
+
+
+def measured_shear(x_over_R, h, shear_rate, *, d, lam, g=9.81, x_max=SHEAR_X_MAX) -> MeasuredShear:
+    """:class:`MeasuredShear` from flowing-layer columns (flow_layer.csv: x/R, h [m], γ̇ [1/s])."""
+    x, hh, gd = (np.asarray(v, float) for v in (x_over_R, h, shear_rate))
+    ok = (np.abs(x) <= x_max) & np.isfinite(hh) & np.isfinite(gd) & (gd > 0)
+    if not ok.any():
+        return MeasuredShear(math.nan, math.nan, 0, math.nan, math.nan)
+    gm = float(np.median(gd[ok]))
+    a = gm / math.sqrt(g / d)
+    return MeasuredShear(gm, float(np.median(hh[ok])), int(ok.sum()), a, lam / math.sqrt(a))

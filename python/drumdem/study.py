@@ -883,7 +883,8 @@ def _get(d, *path):
     return d
 
 
-SUMMARY_COLUMNS = ("point", "label", "status", "N", "Lambda", "Fr", "S", "S_err",
+SUMMARY_COLUMNS = ("point", "label", "status", "N", "Lambda", "Fr", "S", "S_err", "slope_centre", "slope_edge",
+                   "shear_rate", "h_over_d", "a_measured", "Lambda_a",
                    "fit_mu_i", "fit_mu_i_err", "fit_mu_w", "fit_mu_w_err", "fit_y0",
                    "eq1_mu_i", "eq1_mu_i_err", "eq1_mu_w", "eq1_mu_w_err",
                    "max_overlap_over_d", "fill_fraction", "wall_time_s", "resumed",
@@ -897,6 +898,11 @@ def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | Non
     row.update({k: v for k, v in p.values})
     row.update({"N": _get(rec, "diagnostics", "n") or d["N"], "Lambda": d["Lambda"], "Fr": d["Fr"],
                 "S": _num(_get(res, "s_index", "value")), "S_err": _num(_get(res, "s_index", "error")),
+                # the two slopes of the S index (SPEC §9): the flattening of Fig. 4 shows in them
+                # even where S itself is ~0 (the plates then raise the whole surface)
+                "slope_centre": _num(_get(res, "s_index", "s_c")),
+                "slope_edge": _num(_get(res, "s_index", "s_e")),
+                **_shear_columns(p, folder, d["Lambda"]),
                 "fit_mu_i": _num(_get(res, "fit", "values", "mu_i")),
                 "fit_mu_i_err": _num(_get(res, "fit", "errors", "mu_i")),
                 "fit_mu_w": _num(_get(res, "fit", "values", "mu_w")),
@@ -910,6 +916,24 @@ def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | Non
                 "resumed": _get(rec, "protocol", "resumed"),
                 "config_hash": p.hash, "folder": folder.name, "error": error or ""})
     return row
+
+
+def _shear_columns(p: StudyPoint, folder: Path, lam: float) -> dict:
+    """Measured surface shear rate, layer thickness, the shear constant a and Λ_a = Λ/√a
+    (:func:`drumdem.metrics.measured_shear`) from the run's flow_layer.csv."""
+    from . import metrics
+    from .config import G
+
+    empty = {"shear_rate": None, "h_over_d": None, "a_measured": None, "Lambda_a": None}
+    path = folder / "flow_layer.csv"
+    if not path.is_file():
+        return empty
+    cols = _read_csv_columns(path)
+    d = p.config.d
+    m = metrics.measured_shear(cols["x_over_R"], cols["h"], cols["shear_rate"], d=d, lam=lam, g=G)
+    if not m.n_bins:
+        return empty
+    return {"shear_rate": m.shear_rate, "h_over_d": m.h / d, "a_measured": m.a, "Lambda_a": m.lambda_a}
 
 
 def _fmt_csv(v):
