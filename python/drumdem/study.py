@@ -1209,8 +1209,11 @@ def fig_collapse(ctx, tolerance=0.005):
         lam = float(np.mean([r.lam for r in grp]))
         for j, r in enumerate(grp):
             pr = r.profile
+            # the measured shear constant a beside Λ: the model collapses equal Λ_a = Λ/√a
+            sh = _shear_columns(r.point, r.folder, r.lam)
+            meas = (f", a={sh['a_measured']:.2f}, Λ_a={sh['Lambda_a']:.2f}" if sh["a_measured"] else "")
             ax.errorbar(pr.x, pr.y, yerr=np.nan_to_num(pr.sigma), fmt=markers[j % len(markers)], ms=3.5,
-                        mfc="none", lw=0.6, capsize=1, label=f"{r.label} (Λ={r.lam:.3f})")
+                        mfc="none", lw=0.6, capsize=1, label=f"{r.label} (Λ={r.lam:.3f}{meas})")
         profiles = [r.profile for r in grp]
         others = [r.profile for r in ctx.runs if r not in grp]
         ref_text = "runs at other Λ"
