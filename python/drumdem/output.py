@@ -261,7 +261,8 @@ def write_pvd(path, entries):
 
 
 # --------------------------------------------------------------------------------------------
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend (runs have no display)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -270,11 +271,12 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path):
-    plt = _pyplot()
+def save_png(fig, path, **savefig):
+    """Write ``fig`` to ``path`` atomically (a reader never sees half a PNG), then close it."""
+    plt = pyplot()
     try:
         with atomic_open(path, "wb") as f:
-            fig.savefig(f, format="png", dpi=fig.dpi)
+            fig.savefig(f, format="png", dpi=fig.dpi, **savefig)
     finally:
         plt.close(fig)
 
@@ -293,7 +295,7 @@ def side_view_png(path, positions, radii, velocities, R, profile=None, title=Non
     (default: the 99th percentile of the speeds)."""
     from matplotlib.collections import EllipseCollection
 
-    plt = _pyplot()
+    plt = pyplot()
     p = np.asarray(positions, float)
     r = np.asarray(radii, float)
     v = np.asarray(velocities, float)
@@ -331,14 +333,14 @@ def side_view_png(path, positions, radii, velocities, R, profile=None, title=Non
     ax.set_ylabel("y [m]")
     if title:
         ax.set_title(title, fontsize=10)
-    _save(fig, path)
+    save_png(fig, path)
 
 
 def profile_png(path, profile, model_curve=None, *, title=None, dpi=150):
     """ỹ = y/R against x̃ = x/R with error bars (± std over samples): the slice profile and
     the side-view profile; optional model curve, an (x/R, y/R) pair or an object with .x,
     .y in reduced units (e.g. a solved LambdaModel profile)."""
-    plt = _pyplot()
+    plt = pyplot()
     R = profile.R
     x = profile.x / R
     fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=dpi)
@@ -359,4 +361,4 @@ def profile_png(path, profile, model_curve=None, *, title=None, dpi=150):
     ax.legend(fontsize=8, loc="upper left")
     if title:
         ax.set_title(title, fontsize=10)
-    _save(fig, path)
+    save_png(fig, path)

@@ -60,7 +60,7 @@ import numpy as np
 
 from .config import RunConfig, deep_update, load_toml
 from .errors import InputError
-from .output import atomic_open
+from .output import atomic_open, pyplot, save_png
 
 __all__ = ["Study", "StudyPoint", "JointFit", "joint_fit", "run_point", "run_study",
            "point_status", "summarize", "FIGURES", "DEFAULT_FIGURES"]
@@ -1050,22 +1050,11 @@ class _FigureContext:
         return "model, joint fit: " + ", ".join(parts)
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+_plt = pyplot
 
 
 def _savefig(fig, path):
-    plt = _plt()
-    try:
-        with atomic_open(path, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=fig.dpi, bbox_inches="tight")
-    finally:
-        plt.close(fig)
+    save_png(fig, path, bbox_inches="tight")
     return str(Path(path).name)
 
 
