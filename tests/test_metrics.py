@@ -77,6 +77,10 @@ def test_collapse_of_shifted_profiles():
     group = [(BINS, y), (BINS, y + c), (BINS, y + 2 * c)]
     assert collapse_spread(group) == pytest.approx(math.sqrt(2) * c, rel=1e-12)
     assert collapse_separation([(BINS, y)], (BINS, y + c)) == pytest.approx(c, rel=1e-12)
+    # the pair matrix names the member that breaks the collapse: |i − j| c, and c to y + c
+    res = collapse(group, (BINS, y + c))
+    assert np.allclose(res["pairs"], [[0, c, 2 * c], [c, 0, c], [2 * c, c, 0]], atol=1e-12)
+    assert np.allclose(res["to_others"], [[c], [0], [c]], atol=1e-12)
     # Different grids, one straight line: linear interpolation is exact.
     x2 = np.linspace(-0.9, 0.95, 37)
     assert collapse_spread([(BINS, y), (x2, 0.3 * x2)]) < 1e-14

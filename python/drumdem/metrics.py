@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["SIndex", "line_slope", "s_index", "model_s_index", "predicted_s_index",
-           "collapse_spread", "collapse_separation", "collapse", "MeasuredShear", "measured_shear"]
+           "collapse_spread", "collapse_separation", "collapse", "pairwise_rms", "MeasuredShear", "measured_shear"]
 
 CENTER = 0.25       # |x̃| ≤ CENTER: the window of s_c
 EDGE = (0.5, 0.8)   # EDGE[0] ≤ |x̃| ≤ EDGE[1]: the window of s_e
@@ -201,12 +201,30 @@ def collapse_separation(profiles, others, *, x_max=COLLAPSE_X_MAX, n_grid=161):
     return math.sqrt(float(np.mean([np.mean((a - b) ** 2) for a in ys for b in zs])))
 
 
+def pairwise_rms(profiles, *, x_max=COLLAPSE_X_MAX, n_grid=161) -> np.ndarray:
+    """Matrix [R] of the RMS differences between every two profiles on their common grid
+    (as :func:`collapse_spread`): which member of a group breaks a collapse."""
+    profiles = list(profiles)
+    grid = _common_grid(profiles, x_max, n_grid)
+    ys = np.array([_on_grid(p, grid) for p in profiles])
+    return np.sqrt(np.mean((ys[:, None, :] - ys[None, :, :]) ** 2, axis=2))
+
+
 def collapse(profiles, others, *, x_max=COLLAPSE_X_MAX, n_grid=161):
-    """Fig. 5's test in numbers: {"spread", "separation", "ratio" = spread/separation}."""
+    """Fig. 5's test in numbers: {"spread", "separation", "ratio" = spread/separation,
+    "pairs": RMS matrix within the group, "to_others": RMS of each member to each other run}."""
+    profiles = list(profiles)
+    if hasattr(others, "x") or (isinstance(others, tuple) and len(others) == 2
+                                and np.ndim(others[0]) == 1):
+        others = [others]
+    others = list(others)
     spread = collapse_spread(profiles, x_max=x_max, n_grid=n_grid)
     sep = collapse_separation(profiles, others, x_max=x_max, n_grid=n_grid)
+    both = pairwise_rms(profiles + others, x_max=x_max, n_grid=n_grid)
+    n = len(profiles)
     return {"spread": spread, "separation": sep,
-            "ratio": spread / sep if sep > 0 else math.inf}
+            "ratio": spread / sep if sep > 0 else math.inf,
+            "pairs": both[:n, :n].tolist(), "to_others": both[:n, n:].tolist()}
 
 
 SHEAR_X_MAX = 0.5   # |x̃| ≤ SHEAR_X_MAX: where the measured shear rate and h are taken

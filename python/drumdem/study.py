@@ -1229,6 +1229,8 @@ def fig_collapse(ctx, tolerance=0.005):
         c = metrics.collapse(profiles, others)
         res = {"lambda": lam, "points": [r.point.index for r in grp], "labels": [r.label for r in grp],
                "spread": c["spread"], "separation": c["separation"], "ratio": c["ratio"],
+               "pairs": c["pairs"], "to_others": c["to_others"],
+               "other_labels": [r.label for r in ctx.runs if r not in grp] if ref_text == "runs at other Λ" else [ref_text],
                "separation_reference": ref_text}
         if ctx.jf is not None:
             mx = [np.sqrt(np.mean((ctx.model_y(r, r.profile.x[np.abs(r.profile.x) <= 0.8])
