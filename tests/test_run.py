@@ -117,6 +117,7 @@ def test_resume_after_kill9_is_bit_identical(tmp_path, reference_run):
             if meta.get("phase") in ("spin", "window") and meta.get("chunk", 0) >= 3:
                 os.kill(proc.pid, signal.SIGKILL)
                 killed = True
+                killed_meta = meta
                 break
         time.sleep(0.05)
     proc.wait()
@@ -128,6 +129,11 @@ def test_resume_after_kill9_is_bit_identical(tmp_path, reference_run):
         assert (out / f).read_bytes() == (reference_run / f).read_bytes(), f
     rec = json.loads((out / "run.json").read_text())
     assert rec["protocol"]["resumed"] >= 1
+    # the timings hold every segment: the rotating time of the killed one was checkpointed
+    before_kill = killed_meta["timings"]["rotate"]
+    assert before_kill > 0 and rec["timings"]["rotate"] > before_kill
+    assert rec["timings"]["total"] == pytest.approx(sum(rec["timings"][k] for k in
+                                                        ("fill", "settle", "rotate", "outputs")))
 
 
 def test_resume_refuses_other_config(tmp_path):

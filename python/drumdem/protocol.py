@@ -225,14 +225,25 @@ class DrumRun:
         m_d = cfg.masses()[0]
         ke_limit = cfg["protocol"]["settle_ke"] * m_d * G * cfg.d
 
+        def clock(phase):
+            """tick() adds the wall time since the last tick to timings[phase]. Ticked before
+            every checkpoint, so a resumed run's timings hold all its segments."""
+            last = [time.monotonic()]
+
+            def tick():
+                now = time.monotonic()
+                timings[phase] = timings.get(phase, 0.0) + now - last[0]
+                last[0] = now
+            return tick
+
         def timed(phase, fn):
-            t0 = time.monotonic()
-            fn()
-            timings[phase] = timings.get(phase, 0.0) + time.monotonic() - t0
+            tick = clock(phase)
+            fn(tick)
+            tick()
 
         # 1. fill
         if state["phase"] == "fill":
-            def fill():
+            def fill(tick):
                 engine.fill(cfg["run"]["seed"])
             timed("fill", fill)
             state["phase"] = "settle"
@@ -240,7 +251,7 @@ class DrumRun:
 
         # 2. settle
         if state["phase"] == "settle":
-            def settle():
+            def settle(tick):
                 pr = cfg["protocol"]
                 bar = self._bar(pr["settle_max_time"], "settle")
                 while True:
@@ -258,6 +269,7 @@ class DrumRun:
                     if bar:
                         bar.update(pr["settle_check"])
                         bar.set_postfix_str(f"KE/grain {ke / (m_d * G * cfg.d):.2e} m g d")
+                    tick()
                     self._checkpoint(engine, state, prof, flow)
                 if bar:
                     bar.close()
@@ -273,7 +285,7 @@ class DrumRun:
         # 3–4. rotate: transient chunks, then the sampled window
         if state["phase"] in ("spin", "window"):
             total = self.n_transient + self.n_window
-            def spin():
+            def spin(tick):
                 bar = self._bar(total * self.sample_dt, "rotate", initial=state["chunk"] * self.sample_dt)
                 snaps = self.out / "snapshots"
                 while state["chunk"] < total:
@@ -291,6 +303,7 @@ class DrumRun:
                         bar.update(self.sample_dt)
                         bar.set_postfix_str(f"Ω t = {(engine.time - state['spin_start']) / self.period:.2f} rot")
                     if state["chunk"] < total:
+                        tick()
                         self._checkpoint(engine, state, prof, flow)
                 if bar:
                     bar.close()
