@@ -267,7 +267,7 @@ class DrumRun:
                     engine.advance(pr["settle_check"])
                     state["settle_time"] += pr["settle_check"]
                     if bar:
-                        bar.update(pr["settle_check"])
+                        bar.update(min(pr["settle_check"], bar.total - bar.n))
                         bar.set_postfix_str(f"KE/grain {ke / (m_d * G * cfg.d):.2e} m g d")
                     tick()
                     self._checkpoint(engine, state, prof, flow)
@@ -300,7 +300,7 @@ class DrumRun:
                             self._snapshot(engine, snaps, state, pos, rad, vel)
                     state["chunk"] += 1
                     if bar:
-                        bar.update(self.sample_dt)
+                        bar.update(min(self.sample_dt, bar.total - bar.n))  # no round-off past 100 %
                         bar.set_postfix_str(f"Ω t = {(engine.time - state['spin_start']) / self.period:.2f} rot")
                     if state["chunk"] < total:
                         tick()
