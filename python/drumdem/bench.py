@@ -93,6 +93,17 @@ def prepared_state(L_over_d: float, n_target=None, log=print, threads=None) -> t
     return cfg, state
 
 
+def time_steps(engine, steps: int, warmup: int):
+    """``warmup`` untimed steps, then ``steps`` timed ones on any engine of the common
+    interface (drumdem.engine). Returns (seconds, diagnostics before, diagnostics after)."""
+    engine.step(warmup)
+    d0 = engine.diagnostics()
+    t0 = time.perf_counter()
+    engine.step(steps)
+    sec = time.perf_counter() - t0
+    return sec, d0, engine.diagnostics()
+
+
 def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: int = 200) -> dict:
     eng = NativeEngine(cfg, threads=threads)
     p = eng.sim.params
@@ -100,12 +111,7 @@ def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: 
     eng.sim.params = p
     eng.restore(state)
     eng.set_omega(0.4)
-    eng.step(warmup)
-    d0 = eng.diagnostics()
-    t0 = time.perf_counter()
-    eng.step(steps)
-    sec = time.perf_counter() - t0
-    d1 = eng.diagnostics()
+    sec, d0, d1 = time_steps(eng, steps, warmup)
     n = eng.n
     return {"backend": "native", "threads": threads, "n": n, "steps": steps, "seconds": sec,
             "particle_steps_per_s": n * steps / sec,

@@ -13,7 +13,6 @@ Profiles are given as ``(x, y)`` pairs or objects with ``.x`` and ``.y`` (e.g.
 """
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass
 
@@ -179,20 +178,22 @@ def collapse_spread(profiles, *, x_max=COLLAPSE_X_MAX, n_grid=161):
     profiles = list(profiles)
     if len(profiles) < 2:
         raise ValueError("collapse spread needs at least two profiles")
-    grid = _common_grid(profiles, x_max, n_grid)
-    ys = [_on_grid(p, grid) for p in profiles]
-    sq = [np.mean((a - b) ** 2) for a, b in itertools.combinations(ys, 2)]
-    return math.sqrt(float(np.mean(sq)))
+    m = pairwise_rms(profiles, x_max=x_max, n_grid=n_grid)
+    return math.sqrt(float(np.mean(m[np.triu_indices(len(profiles), 1)] ** 2)))
+
+
+def _profile_list(others) -> list:
+    """`others` as a list of profiles: a single profile ((x, y) pair or object with .x) is accepted."""
+    if hasattr(others, "x") or (isinstance(others, tuple) and len(others) == 2
+                                and np.ndim(others[0]) == 1):
+        return [others]
+    return list(others)
 
 
 def collapse_separation(profiles, others, *, x_max=COLLAPSE_X_MAX, n_grid=161):
     """RMS [R] of the differences between each run of `profiles` (one Λ) and each run of
     `others` (another Λ; a single profile is accepted) on the common grid of all of them."""
-    profiles = list(profiles)
-    if hasattr(others, "x") or (isinstance(others, tuple) and len(others) == 2
-                                and np.ndim(others[0]) == 1):
-        others = [others]
-    others = list(others)
+    profiles, others = list(profiles), _profile_list(others)
     if not profiles or not others:
         raise ValueError("collapse separation needs profiles on both sides")
     grid = _common_grid(profiles + others, x_max, n_grid)
@@ -213,11 +214,7 @@ def pairwise_rms(profiles, *, x_max=COLLAPSE_X_MAX, n_grid=161) -> np.ndarray:
 def collapse(profiles, others, *, x_max=COLLAPSE_X_MAX, n_grid=161):
     """Fig. 5's test in numbers: {"spread", "separation", "ratio" = spread/separation,
     "pairs": RMS matrix within the group, "to_others": RMS of each member to each other run}."""
-    profiles = list(profiles)
-    if hasattr(others, "x") or (isinstance(others, tuple) and len(others) == 2
-                                and np.ndim(others[0]) == 1):
-        others = [others]
-    others = list(others)
+    profiles, others = list(profiles), _profile_list(others)
     spread = collapse_spread(profiles, x_max=x_max, n_grid=n_grid)
     sep = collapse_separation(profiles, others, x_max=x_max, n_grid=n_grid)
     both = pairwise_rms(profiles + others, x_max=x_max, n_grid=n_grid)

@@ -157,10 +157,19 @@ class DrumRun:
         flow = FlowField(cfg.R, cfg.L, cell_size=ms["grid_d"] * cfg.d)
         return prof, flow
 
+    def _tick(self, timings):
+        """Add the wall time since the last tick to the running phase's entry of timings."""
+        if self._clock is not None:
+            phase, last = self._clock
+            now = time.monotonic()
+            timings[phase] = timings.get(phase, 0.0) + now - last
+            self._clock = (phase, now)
+
     def _checkpoint(self, engine, state, prof, flow, force=False):
         now = time.monotonic()
         if not force and now - self._last_ckpt < self.config["output"]["checkpoint_interval"]:
             return
+        self._tick(state["timings"])  # a resumed run's timings then hold every segment
         try:
             arrays = {f"engine_{k}": v for k, v in engine.state().items()}
         except NotImplementedError as err:
@@ -213,6 +222,7 @@ class DrumRun:
         engine = make_engine(cfg, self.threads)
         prof, flow = self._measurements()
         self._omega = 0.0
+        self._clock = None            # (phase, last tick) while a timed phase runs
         self._last_ckpt = time.monotonic()
         if self.resume and ckpt.exists():
             state = self._load_checkpoint(engine, prof, flow)
@@ -225,25 +235,16 @@ class DrumRun:
         m_d = cfg.masses()[0]
         ke_limit = cfg["protocol"]["settle_ke"] * m_d * G * cfg.d
 
-        def clock(phase):
-            """tick() adds the wall time since the last tick to timings[phase]. Ticked before
-            every checkpoint, so a resumed run's timings hold all its segments."""
-            last = [time.monotonic()]
-
-            def tick():
-                now = time.monotonic()
-                timings[phase] = timings.get(phase, 0.0) + now - last[0]
-                last[0] = now
-            return tick
-
         def timed(phase, fn):
-            tick = clock(phase)
-            fn(tick)
-            tick()
+            # the phase clock: checkpoints taken inside fn tick it (see _checkpoint)
+            self._clock = (phase, time.monotonic())
+            fn()
+            self._tick(timings)
+            self._clock = None
 
         # 1. fill
         if state["phase"] == "fill":
-            def fill(tick):
+            def fill():
                 engine.fill(cfg["run"]["seed"])
             timed("fill", fill)
             state["phase"] = "settle"
@@ -251,7 +252,7 @@ class DrumRun:
 
         # 2. settle
         if state["phase"] == "settle":
-            def settle(tick):
+            def settle():
                 pr = cfg["protocol"]
                 bar = self._bar(pr["settle_max_time"], "settle")
                 while True:
@@ -269,7 +270,6 @@ class DrumRun:
                     if bar:
                         bar.update(min(pr["settle_check"], bar.total - bar.n))
                         bar.set_postfix_str(f"KE/grain {ke / (m_d * G * cfg.d):.2e} m g d")
-                    tick()
                     self._checkpoint(engine, state, prof, flow)
                 if bar:
                     bar.close()
@@ -285,7 +285,7 @@ class DrumRun:
         # 3–4. rotate: transient chunks, then the sampled window
         if state["phase"] in ("spin", "window"):
             total = self.n_transient + self.n_window
-            def spin(tick):
+            def spin():
                 bar = self._bar(total * self.sample_dt, "rotate", initial=state["chunk"] * self.sample_dt)
                 snaps = self.out / "snapshots"
                 while state["chunk"] < total:
@@ -303,7 +303,6 @@ class DrumRun:
                         bar.update(min(self.sample_dt, bar.total - bar.n))  # no round-off past 100 %
                         bar.set_postfix_str(f"Ω t = {(engine.time - state['spin_start']) / self.period:.2f} rot")
                     if state["chunk"] < total:
-                        tick()
                         self._checkpoint(engine, state, prof, flow)
                 if bar:
                     bar.close()

@@ -845,6 +845,18 @@ class _Run:
             self._profile = read_profile_csv(self.folder / "profile.csv")
         return self._profile
 
+    def shear(self):
+        """The measured shear constant (:func:`drumdem.metrics.measured_shear`) from the
+        flowing layer, or None without flow_layer.csv or a measured layer."""
+        from . import metrics
+        from .config import G
+
+        if not (self.folder / "flow_layer.csv").is_file():
+            return None
+        lay = self.layer()
+        m = metrics.measured_shear(lay.x, lay.h, lay.shear_rate, d=self.point.config.d, lam=self.lam, g=G)
+        return m if m.n_bins else None
+
     def layer(self):
         """Rows of flow_layer.csv as an object :func:`drumdem.measure.eq1_pairs` takes."""
         if self._layer is None:
@@ -891,7 +903,8 @@ SUMMARY_COLUMNS = ("point", "label", "status", "N", "Lambda", "Fr", "S", "S_err"
                    "config_hash", "folder", "error")
 
 
-def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | None, error: str | None):
+def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | None, error: str | None,
+         run: "_Run | None" = None):
     d = p.config.derived()
     res = (rec or {}).get("results") or {}
     row = {"point": p.index, "label": p.label, "status": status}
@@ -902,7 +915,7 @@ def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | Non
                 # even where S itself is ~0 (the plates then raise the whole surface)
                 "slope_centre": _num(_get(res, "s_index", "s_c")),
                 "slope_edge": _num(_get(res, "s_index", "s_e")),
-                **_shear_columns(p, folder, d["Lambda"]),
+                **_shear_columns(run.shear() if run else None, p.config.d),
                 "fit_mu_i": _num(_get(res, "fit", "values", "mu_i")),
                 "fit_mu_i_err": _num(_get(res, "fit", "errors", "mu_i")),
                 "fit_mu_w": _num(_get(res, "fit", "values", "mu_w")),
@@ -918,21 +931,10 @@ def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | Non
     return row
 
 
-def _shear_columns(p: StudyPoint, folder: Path, lam: float) -> dict:
-    """Measured surface shear rate, layer thickness, the shear constant a and Λ_a = Λ/√a
-    (:func:`drumdem.metrics.measured_shear`) from the run's flow_layer.csv."""
-    from . import metrics
-    from .config import G
-
-    empty = {"shear_rate": None, "h_over_d": None, "a_measured": None, "Lambda_a": None}
-    path = folder / "flow_layer.csv"
-    if not path.is_file():
-        return empty
-    cols = _read_csv_columns(path)
-    d = p.config.d
-    m = metrics.measured_shear(cols["x_over_R"], cols["h"], cols["shear_rate"], d=d, lam=lam, g=G)
-    if not m.n_bins:
-        return empty
+def _shear_columns(m, d: float) -> dict:
+    """Summary columns of a :class:`drumdem.metrics.MeasuredShear` (empty without one)."""
+    if m is None:
+        return {"shear_rate": None, "h_over_d": None, "a_measured": None, "Lambda_a": None}
     return {"shear_rate": m.shear_rate, "h_over_d": m.h / d, "a_measured": m.a, "Lambda_a": m.lambda_a}
 
 
@@ -958,19 +960,20 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print) ->
         status = point_status(folder, p.hash)
         oc = outcomes.get(p.index, {})
         error = oc.get("error") if oc.get("status") == "failed" else None
-        rec = None
+        rec = run = None
         if status == "done":
             try:
                 with open(folder / RUN_JSON) as fh:
                     rec = json.load(fh)
-                runs.append(_Run(p, folder, rec))
+                run = _Run(p, folder, rec)
+                runs.append(run)
             except (OSError, ValueError) as err:
                 status, error = "failed", f"unreadable run.json ({err})"
         if status != "done":
             status = "failed" if error else status
             (failed if status in ("failed", "conflict") else incomplete).append(
                 {"point": p.index, "slug": p.slug, "folder": folder.name, "status": status, "error": error})
-        rows.append(_row(study, p, folder, status, rec, error))
+        rows.append(_row(study, p, folder, status, rec, error, run))
 
     summary = {"study": {"name": study.name, "description": study.description,
                          "file": str(study.path) if study.path else None,
@@ -1199,12 +1202,13 @@ def fig_collapse(ctx, tolerance=0.005):
         for j, r in enumerate(grp):
             pr = r.profile
             # the measured shear constant a beside Λ: the model collapses equal Λ_a = Λ/√a
-            sh = _shear_columns(r.point, r.folder, r.lam)
-            meas = (f", a={sh['a_measured']:.2f}, Λ_a={sh['Lambda_a']:.2f}" if sh["a_measured"] else "")
+            sh = r.shear()
+            meas = f", a={sh.a:.2f}, Λ_a={sh.lambda_a:.2f}" if sh else ""
             ax.errorbar(pr.x, pr.y, yerr=np.nan_to_num(pr.sigma), fmt=markers[j % len(markers)], ms=3.5,
                         mfc="none", lw=0.6, capsize=1, label=f"{r.label} (Λ={r.lam:.3f}{meas})")
         profiles = [r.profile for r in grp]
-        others = [r.profile for r in ctx.runs if r not in grp]
+        other_runs = [r for r in ctx.runs if r not in grp]
+        others = [r.profile for r in other_runs]
         ref_text = "runs at other Λ"
         y0m = 0.0
         if ctx.jf is not None:
@@ -1230,7 +1234,7 @@ def fig_collapse(ctx, tolerance=0.005):
         res = {"lambda": lam, "points": [r.point.index for r in grp], "labels": [r.label for r in grp],
                "spread": c["spread"], "separation": c["separation"], "ratio": c["ratio"],
                "pairs": c["pairs"], "to_others": c["to_others"],
-               "other_labels": [r.label for r in ctx.runs if r not in grp] if ref_text == "runs at other Λ" else [ref_text],
+               "other_labels": [r.label for r in other_runs] or [ref_text],
                "separation_reference": ref_text}
         if ctx.jf is not None:
             mx = [np.sqrt(np.mean((ctx.model_y(r, r.profile.x[np.abs(r.profile.x) <= 0.8])

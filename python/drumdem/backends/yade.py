@@ -556,8 +556,6 @@ class YadeEngine:
         """Start a new "largest overlap seen" (the protocol does it when the drum starts)."""
         self._max_overlap_seen = 0.0
 
-    reset_max_overlap_seen = reset_max_overlap
-
     # -- checkpoints -----------------------------------------------------------------------
     def state(self) -> dict:
         """The whole YADE scene (``O.sceneToString``, YADE's binary serialization: bodies,

@@ -92,6 +92,7 @@ def bench_yade(n_target_or_config=None, steps: int = 500, threads: int = 1, *, w
 
 
 def _worker(path, steps, threads, warmup):
+    from ..bench import time_steps
     from .yade import YadeEngine
 
     with np.load(path) as z:
@@ -105,12 +106,7 @@ def _worker(path, steps, threads, warmup):
                    angular_velocities=g["angular_velocities"])
     eng.set_omega(omega)
     t_build = time.perf_counter() - t_build
-    eng.step(warmup)
-    d0 = eng.diagnostics()
-    t0 = time.perf_counter()
-    eng.step(steps)
-    sec = time.perf_counter() - t0
-    d1 = eng.diagnostics()
+    sec, d0, d1 = time_steps(eng, steps, warmup)
     info = eng.info()
     n = eng.n
     return {"backend": "yade", "threads": threads, "n": n, "steps": steps, "seconds": sec,
