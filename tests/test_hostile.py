@@ -138,7 +138,7 @@ def test_the_guard_sees_nan_and_reads_without_touching_the_trajectory(tmp_path):
     # a NaN in the state: the engine, the array fallback of other backends and the guard see it
     v = a.velocities()
     v[17, 1] = np.nan
-    a.sim.set_velocities(v)
+    a.set_velocities(v)
     h = a.health()
     assert h["non_finite"] == 1 and h["first_non_finite"] == 17
 

@@ -49,11 +49,7 @@ def _set_stiffness(engine: NativeEngine, stiff: list, s: float, dt: float):
     def scaled(c):
         return E.ContactParams(s * c.kn, math.sqrt(s) * c.gamma_n, c.gamma_t, c.mu, s * c.kt)
 
-    p = engine.sim.params
-    p.grain = [scaled(c) for c in stiff[0]]
-    p.wall = [scaled(c) for c in stiff[1]]
-    p.dt = dt
-    engine.sim.params = p
+    engine.set_contacts([scaled(c) for c in stiff[0]], [scaled(c) for c in stiff[1]], dt)
 
 
 # the preparation below: settle (checks every 0.02 s, at most 400), 1.5 s of rotation at
@@ -135,9 +131,8 @@ def time_steps(engine, steps: int, warmup: int):
 
 def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: int = 200) -> dict:
     eng = NativeEngine(cfg, threads=threads)
-    p = eng.sim.params
-    p.dt, p.omega = DT, 0.4
-    eng.sim.params = p
+    eng.set_dt(DT)
+    eng.set_omega(0.4)
     eng.restore(state)
     eng.set_omega(0.4)
     sec, d0, d1 = time_steps(eng, steps, warmup)

@@ -1,25 +1,34 @@
-"""Engines behind a run: the native C++ engine, and (drumdem.backends.yade) stock YADE.
+"""Engines behind a run: the native C++ engine, and (drumdem.backends) stock YADE and LAMMPS.
 
-Both expose the same small interface, which is all the protocol (drumdem.protocol) and the
-measurements use, so the engine is the only difference between two backends:
+:class:`Engine` is the interface, an abstract base class every engine derives from; it is all
+the protocol stages (drumdem.stages), the run (drumdem.protocol), the measurements
+(drumdem.measurements), the cross-checks and the bench use, so the engine is the only
+difference between two backends:
 
     Engine(config, threads)            build an empty drum from a RunConfig
-    .fill(seed) -> int                 random non-overlapping insertion of N grains
-    .advance(t)                        integrate for t seconds (whole steps)
+    .fill(seed, pour=None) -> int      random non-overlapping insertion of N grains, in
+                                       batches (written once here: :meth:`Engine.fill`)
+    .advance(t) / .step(n)             integrate for t seconds (whole steps) / n steps
     .set_omega(omega)                  drum rotation rate [rad/s]
-    .time, .dt, .n                     simulated time [s], time step [s], grain count
-    .positions() .velocities() .radii() .kinds()      numpy arrays, id order
+    .time, .dt, .n, .steps             simulated time [s], time step [s], grain count, steps
+    .positions() .velocities() .angular_velocities() .radii() .kinds()   numpy arrays, id order
     .diagnostics() -> dict             kinetic_energy, max_overlap, max_overlap_seen,
                                        contacts, outside (grain centres out of the drum)
-    .health() -> dict (optional)       read-only: non_finite, outside, max_overlap_seen (the
-                                       run guard; without it the protocol reads the arrays)
+    .health() -> dict                  read-only: non_finite, outside, max_overlap_seen (the
+                                       run guard); default: from the arrays (health_from_arrays)
     .reset_max_overlap()               start a new "largest overlap seen"
-    .state() -> dict / .restore(dict)  checkpoint (native: bit-for-bit continuation)
+    .state() -> dict / .restore(dict)  checkpoint (native: bit-for-bit continuation);
+                                       NotImplementedError where an engine cannot
+    .contacts() -> array               touching contacts (native; others NotImplementedError)
     .info() -> dict                    what the engine is (recorded in run.json)
     .fingerprint() -> str | None       hash of a short fixed computation (native): a resumed
                                        run continues only on an engine that computes alike
+    .close()                           release what the engine holds (a process, files);
+                                       always present, also as a context manager
 """
 from __future__ import annotations
+
+import abc
 
 import numpy as np
 
@@ -38,7 +47,161 @@ def kinds_and_radii(config: RunConfig, rng: np.random.Generator):
     return kinds, radii
 
 
-class NativeEngine:
+
+def health_from_arrays(engine, config, tracked=None) -> dict:
+    """The run guard's reading of an engine's state from its arrays alone (no engine call
+    that could change the trajectory): grains with a NaN/inf state, centres outside the drum,
+    the largest grain–wall overlap now or ``tracked`` (the largest the engine tracked), if
+    larger, steps and time. ``engine``: anything with positions(), velocities(), radii(),
+    n, time (and steps)."""
+    pos, vel, rad = engine.positions(), engine.velocities(), engine.radii()
+    bad = ~(np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1))
+    R, L = config.R, config.L
+    rho = np.hypot(pos[:, 0], pos[:, 1])
+    with np.errstate(invalid="ignore"):
+        out = rho > R
+        wall = rho + rad - R
+        if not config["drum"]["periodic"]:
+            out |= (pos[:, 2] < 0) | (pos[:, 2] > L)
+            wall = np.maximum(wall, np.maximum(rad - pos[:, 2], pos[:, 2] + rad - L))
+    out &= ~bad
+    seen = float(np.nanmax(wall, initial=0.0))
+    if isinstance(tracked, float):
+        seen = max(seen, tracked)
+    first = lambda m: int(np.flatnonzero(m)[0]) if m.any() else -1  # noqa: E731
+    return {"non_finite": int(bad.sum()), "first_non_finite": first(bad), "outside": int(out.sum()),
+            "first_outside": first(out), "max_overlap_seen": seen,
+            "steps": getattr(engine, "steps", None), "time": engine.time}
+
+
+class Engine(abc.ABC):
+    """The interface of every engine (module doc). Subclasses implement the abstract
+    methods; :meth:`fill` (the batch loop), :meth:`health`, :meth:`close` and the context
+    manager are shared."""
+
+    name = "engine"
+    config: RunConfig
+
+    # -- set-up ------------------------------------------------------------------------
+    def fill(self, seed: int, pour=None) -> int:
+        """Insert the config's N grains at random non-overlapping positions (docs/physics.md,
+        protocol, step 1), the same kinds, radii, RNG seeds and batches on every engine.
+        A drum too full to take them all at once is filled in batches: the grains placed
+        fall for `protocol.pour_interval` seconds, then the next batch is placed in the room
+        they left (:meth:`_place`). `pour(done, total)` is called after each batch."""
+        cfg = self.config
+        rng = np.random.default_rng(seed)
+        kinds, radii = kinds_and_radii(cfg, rng)
+        done, batch = 0, 0
+        gap = 1e-3 * cfg.d
+        while done < len(kinds):
+            done += self._place(radii, kinds, done, seed * 1000003 + batch, gap)
+            batch += 1
+            if pour:
+                pour(done, len(kinds))
+            if done < len(kinds):
+                if batch > 200:
+                    raise RuntimeError(f"could not insert {len(kinds) - done} of {len(kinds)} grains")
+                self.advance(cfg["protocol"]["pour_interval"])
+        return done
+
+    @abc.abstractmethod
+    def _place(self, radii, kinds, done: int, seed: int, gap: float) -> int:
+        """Place as many of the grains ``radii[done:], kinds[done:]`` as fit at random
+        non-overlapping positions (``Simulation.insert_random`` with ``seed``, 2000 tries,
+        ``gap``) into the drum that holds the first ``done``; return how many."""
+
+    # -- time --------------------------------------------------------------------------
+    @abc.abstractmethod
+    def advance(self, t: float):
+        """Integrate for round(t/dt) whole steps."""
+
+    @abc.abstractmethod
+    def step(self, n: int):
+        """Integrate n steps."""
+
+    @abc.abstractmethod
+    def set_omega(self, omega: float):
+        """The drum's rotation rate [rad/s]."""
+
+    @property
+    @abc.abstractmethod
+    def time(self) -> float: ...
+
+    @property
+    @abc.abstractmethod
+    def dt(self) -> float: ...
+
+    @property
+    @abc.abstractmethod
+    def n(self) -> int: ...
+
+    @property
+    @abc.abstractmethod
+    def steps(self) -> int: ...
+
+    # -- state -------------------------------------------------------------------------
+    @abc.abstractmethod
+    def positions(self) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def velocities(self) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def angular_velocities(self) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def radii(self) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def kinds(self) -> np.ndarray: ...
+
+    @abc.abstractmethod
+    def diagnostics(self) -> dict: ...
+
+    @abc.abstractmethod
+    def reset_max_overlap(self): ...
+
+    def max_overlap_tracked(self) -> float | None:
+        """The largest overlap [m] this engine tracked since the last reset (None: not
+        tracked); read by the default :meth:`health`."""
+        return None
+
+    def health(self) -> dict:
+        """Read-only state check for the run guard (see :func:`health_from_arrays`)."""
+        return health_from_arrays(self, self.config, self.max_overlap_tracked())
+
+    def contacts(self) -> np.ndarray:
+        """Touching contacts now, one row each: id_i, id_j (−1−wall for a wall: −1 cylinder,
+        −2 plate z = 0, −3 plate z = L), F_n, F_t[3] (on i), v_t[3] (slip of i), sliding."""
+        raise NotImplementedError(f"the {self.name} engine does not list its contacts")
+
+    @abc.abstractmethod
+    def state(self) -> dict: ...
+
+    @abc.abstractmethod
+    def restore(self, state: dict): ...
+
+    # -- provenance --------------------------------------------------------------------
+    @abc.abstractmethod
+    def info(self) -> dict: ...
+
+    def fingerprint(self) -> str | None:
+        return None
+
+    # -- end ---------------------------------------------------------------------------
+    def close(self):
+        """Release what the engine holds (nothing by default)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+class NativeEngine(Engine):
     """The C++ engine of yade-ext/ (drumdem._drumdem.Simulation)."""
 
     name = "native"
@@ -51,27 +214,8 @@ class NativeEngine:
         self.sim = E.Simulation(self.params)
 
     # -- set-up ------------------------------------------------------------------------
-    def fill(self, seed: int, pour=None) -> int:
-        """Insert the config's N grains at random non-overlapping positions (docs/physics.md, protocol, step 1).
-        A drum too full to take them all at once is filled in batches: the grains placed
-        fall for `protocol.pour_interval` seconds, then the next batch is placed in the room
-        they left. `pour(done, total)` is called after each batch."""
-        cfg = self.config
-        rng = np.random.default_rng(seed)
-        kinds, radii = kinds_and_radii(cfg, rng)
-        done, batch = 0, 0
-        gap = 1e-3 * cfg.d
-        while done < len(kinds):
-            placed = self.sim.insert_random(radii[done:], kinds[done:], seed * 1000003 + batch, 2000, gap)
-            done += placed
-            batch += 1
-            if pour:
-                pour(done, len(kinds))
-            if done < len(kinds):
-                if batch > 200:
-                    raise RuntimeError(f"could not insert {len(kinds) - done} of {len(kinds)} grains")
-                self.sim.advance(cfg["protocol"]["pour_interval"])
-        return done
+    def _place(self, radii, kinds, done, seed, gap) -> int:
+        return self.sim.insert_random(radii[done:], kinds[done:], seed, 2000, gap)
 
     # -- time --------------------------------------------------------------------------
     def advance(self, t: float):
@@ -109,6 +253,31 @@ class NativeEngine:
 
     def kinds(self):
         return self.sim.kinds()
+
+    def angular_velocities(self):
+        return self.sim.angular_velocities()
+
+    def set_velocities(self, v):
+        self.sim.set_velocities(v)
+
+    def contacts(self) -> np.ndarray:
+        return np.asarray(self.sim.contacts())
+
+    def set_contacts(self, grain, wall, dt: float | None = None):
+        """Replace the contact constants of the running engine (``grain``: the three grain
+        pair kinds' ContactParams, ``wall``: the walls'), and dt if given (the bench's
+        stiffness ramp)."""
+        p = self.sim.params
+        p.grain = list(grain)
+        p.wall = list(wall)
+        if dt is not None:
+            p.dt = dt
+        self.sim.params = p
+
+    def set_dt(self, dt: float):
+        p = self.sim.params
+        p.dt = dt
+        self.sim.params = p
 
     def diagnostics(self) -> dict:
         return dict(self.sim.diagnostics())

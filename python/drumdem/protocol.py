@@ -33,6 +33,7 @@ import numpy as np
 
 from . import __version__
 from .config import G, RunConfig, check_threads
+from .engine import Engine, health_from_arrays
 from .errors import InputError, RunError, WriteError, os_cause
 from .measure import frame_metrics
 from .output import atomic_open
@@ -54,30 +55,13 @@ MAX_OVERLAP_D = 0.2
 def engine_health(engine, config) -> dict:
     """The run guard's reading of the state, read-only (never ``diagnostics()``, which may
     rebuild the native engine's neighbour list): grains with a NaN/inf state, centres outside
-    the drum, the largest overlap since the last reset [m], steps and time. The native engine
-    answers itself (every step's overlap, grain–grain included); any other backend from its
-    arrays (grain–wall overlaps now, and the largest overlap it tracks, if it tracks one)."""
-    if hasattr(engine, "health"):
+    the drum, the largest overlap since the last reset [m], steps and time. An Engine answers
+    itself (:meth:`Engine.health`: the native engine every step's overlap, grain–grain
+    included; the others from their arrays and the overlap they track); any other object
+    with the arrays is read by :func:`drumdem.engine.health_from_arrays`."""
+    if isinstance(engine, Engine):
         return dict(engine.health())
-    pos, vel, rad = engine.positions(), engine.velocities(), engine.radii()
-    bad = ~(np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1))
-    R, L = config.R, config.L
-    rho = np.hypot(pos[:, 0], pos[:, 1])
-    with np.errstate(invalid="ignore"):
-        out = rho > R
-        wall = rho + rad - R
-        if not config["drum"]["periodic"]:
-            out |= (pos[:, 2] < 0) | (pos[:, 2] > L)
-            wall = np.maximum(wall, np.maximum(rad - pos[:, 2], pos[:, 2] + rad - L))
-    out &= ~bad
-    seen = float(np.nanmax(wall, initial=0.0))
-    tracked = getattr(engine, "_max_overlap_seen", None)
-    if isinstance(tracked, float):
-        seen = max(seen, tracked)
-    first = lambda m: int(np.flatnonzero(m)[0]) if m.any() else -1  # noqa: E731
-    return {"non_finite": int(bad.sum()), "first_non_finite": first(bad), "outside": int(out.sum()),
-            "first_outside": first(out), "max_overlap_seen": seen,
-            "steps": getattr(engine, "steps", None), "time": engine.time}
+    return health_from_arrays(engine, config)
 
 
 def make_engine(config: RunConfig, threads=None, workdir=None):

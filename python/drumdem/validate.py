@@ -151,7 +151,7 @@ def _contact_constants(p, pair):
     return p.wall[1] if pair.endswith("wall") else p.grain[{"dd": 0, "ds": 1, "ss": 2}[pair]]
 
 
-def collide(pair, clip, steps_per_contact=1000, v0=0.1, refine=100, threads=1):
+def collide(pair, clip, steps_per_contact=1000, v0=0.1, refine=100, threads=1, params=None):
     """One head-on collision in the engine, no gravity, paper constants.
 
     Grains: ``i`` on the x axis moving +x, ``j`` beside it at +x moving −x, approach speed
@@ -163,10 +163,13 @@ def collide(pair, clip, steps_per_contact=1000, v0=0.1, refine=100, threads=1):
 
     Returns a dict: ``restitution`` (ratio of the normal relative speeds after/before),
     ``contact_time`` [s] (the time with overlap > 0), ``dt``, ``steps``, ``max_overlap`` [m].
+
+    ``params``: the SimParams to start from instead of the defaults (``_params(threads)``),
+    e.g. another tangential law (drumdem.backends.yade_checks); it is modified in place.
     """
     ri, ki, rj, kj = _pair_geometry(pair)
     wall = rj is None
-    p = _params(threads)
+    p = _params(threads) if params is None else params
     p.gravity = [0.0, 0.0, 0.0]
     p.clip = bool(clip)
     p.cylinder = False
@@ -273,7 +276,7 @@ def check_contact_time(threads=1, **kw):
 # Sliding on a moving wall
 
 def slide(wall, omega=None, wall_speed=0.5, mu=None, window=(0.002, 0.012), dt=2e-6,
-          threads=1, sample_every=10):
+          threads=1, sample_every=10, params=None):
     """A ``d`` grain with rotations blocked starts at rest, at the equilibrium overlap
     ``δ = m g/k_n``, on a wall moving under it, and slides.
 
@@ -291,8 +294,9 @@ def slide(wall, omega=None, wall_speed=0.5, mu=None, window=(0.002, 0.012), dt=2
     Returns a dict: ``accel`` [m/s²], ``expected`` (μ g), ``accel_vector`` (mean
     acceleration over the window, [m/s²]), ``slip_min`` [m/s], ``slip_viscous`` (μ m g/γ_t),
     ``omega``, ``max_tangential_speed`` [m/s], ``direction`` (ê at the start),
-    ``velocity_end``, ``position_end``, ``overlap`` (the initial δ = m g/k_n [m])."""
-    p = _params(threads)
+    ``velocity_end``, ``position_end``, ``overlap`` (the initial δ = m g/k_n [m]).
+    ``params``: the SimParams to start from instead of the defaults, as in :func:`collide`."""
+    p = _params(threads) if params is None else params
     p.block_rotations = True
     p.dt = dt
     r = D / 2

@@ -100,8 +100,8 @@ from pathlib import Path
 import numpy as np
 
 from ..config import G, PAIR_KINDS, RunConfig
-from ..engine import kinds_and_radii
 from ..errors import InputError, RunError
+from .base import ExternalEngine
 
 __all__ = ["LammpsError", "check_lammps", "lammps_ranks", "find_lmp", "find_mpirun", "launcher", "pair_constants",
            "wall_constants", "setup_commands", "write_data", "read_dump", "contacts_of", "diagnostics_of",
@@ -569,7 +569,31 @@ def diagnostics_of(a, masses, R, L, periodic) -> dict:
 
 # ----------------------------------------------------------------------------------------
 
-class LammpsEngine:
+class DumpArrays:
+    """The grain arrays of an engine that reads LAMMPS's per-atom rows (DUMP_COLUMNS, id
+    order) from ``_state_array()`` and keeps ``_radii``, ``_kinds``, ``_masses`` itself: the
+    live LAMMPS engine and the replay of a cluster job (lammps_cluster.ReplayEngine)."""
+
+    def positions(self):
+        return self._state_array()[:, 3:6].copy()
+
+    def velocities(self):
+        return self._state_array()[:, 6:9].copy()
+
+    def angular_velocities(self):
+        return self._state_array()[:, 9:12].copy()
+
+    def radii(self):
+        return self._radii.copy()
+
+    def kinds(self):
+        return self._kinds.copy()
+
+    def masses(self):
+        return self._masses.copy()
+
+
+class LammpsEngine(DumpArrays, ExternalEngine):
     """The drum of a :class:`~drumdem.config.RunConfig` in LAMMPS (see the module doc).
 
     ``threads``: MPI ranks (see :func:`lammps_ranks`). ``workdir``: where the deck
@@ -658,17 +682,15 @@ class LammpsEngine:
         except Exception:  # noqa: BLE001 - interpreter shutdown
             pass
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
-
     # -- grains --------------------------------------------------------------------------
-    def add_grains(self, positions, radii, kinds, velocities=None, spins=None, name=None):
-        """Append grains (id order) with optional velocities and spins [rad/s], through a data
-        file ``<workdir>/<name>.data`` (default: the next ``grains_NNN``)."""
+    def add_grains(self, positions, radii, kinds, velocities=None, angular_velocities=None, name=None,
+                   spins=None):
+        """Append grains (id order) with optional velocities and angular velocities (``spins``:
+        another name for them) [rad/s], through a data file ``<workdir>/<name>.data``
+        (default: the next ``grains_NNN``). The fill is ExternalEngine.fill (the native
+        batches; LAMMPS does the falling)."""
+        if spins is None:
+            spins = angular_velocities
         positions = np.asarray(positions, float).reshape(-1, 3)
         radii = np.asarray(radii, float).reshape(-1)
         kinds = np.asarray(kinds, np.uint8).reshape(-1)
@@ -687,35 +709,6 @@ class LammpsEngine:
         self._kinds = np.concatenate([self._kinds, kinds])
         self._masses = np.concatenate([self._masses, rho * 4.0 / 3.0 * math.pi * radii**3])
         self._cache = None
-
-    def fill(self, seed: int, pour=None) -> int:
-        """Insert the config's N grains as :meth:`NativeEngine.fill` does (same kinds, radii,
-        RNG seeds and batches; a native helper places each batch where the LAMMPS grains left
-        room); LAMMPS does the falling between batches."""
-        from .. import _drumdem as E
-
-        cfg = self.config
-        rng = np.random.default_rng(seed)
-        kinds, radii = kinds_and_radii(cfg, rng)
-        done, batch = 0, 0
-        gap = 1e-3 * cfg.d
-        while done < len(kinds):
-            helper = E.Simulation(cfg.sim_params(1))
-            if done:
-                helper.add_particles(self.positions(), self.radii(), self.kinds())
-            placed = helper.insert_random(radii[done:], kinds[done:], seed * 1000003 + batch, 2000, gap)
-            if placed:
-                self.add_grains(helper.positions()[done:done + placed], radii[done:done + placed],
-                                kinds[done:done + placed])
-            done += placed
-            batch += 1
-            if pour:
-                pour(done, len(kinds))
-            if done < len(kinds):
-                if batch > 200:
-                    raise RuntimeError(f"could not insert {len(kinds) - done} of {len(kinds)} grains")
-                self.advance(cfg["protocol"]["pour_interval"])
-        return done
 
     # -- time --------------------------------------------------------------------------
     def step(self, n: int):
@@ -786,24 +779,6 @@ class LammpsEngine:
         self._cache = (self.steps, a)
         self._max_overlap_seen = max(self._max_overlap_seen, self._contacts(a)[0])
         return a
-
-    def positions(self):
-        return self._state_array()[:, 3:6].copy()
-
-    def velocities(self):
-        return self._state_array()[:, 6:9].copy()
-
-    def angular_velocities(self):
-        return self._state_array()[:, 9:12].copy()
-
-    def radii(self):
-        return self._radii.copy()
-
-    def kinds(self):
-        return self._kinds.copy()
-
-    def masses(self):
-        return self._masses.copy()
 
     def _contacts(self, a):
         return contacts_of(a, self.R, self.L, self.periodic)

@@ -12,7 +12,6 @@ timed ones: wall clock of one ``run steps pre no post no`` and its sync, nothing
 """
 from __future__ import annotations
 
-import json
 import sys
 
 from ..config import RunConfig
@@ -23,20 +22,19 @@ __all__ = ["bench_lammps"]
 def bench_lammps(n_target=None, steps: int = 2000, ranks: int = 1, *, warmup: int = 200, L_over_d=None,
                  log=None) -> dict:
     from ..bench import DT, prepared_state, time_steps
-    from ..engine import NativeEngine
+    from .base import grains_of_native_state
     from .lammps import LammpsEngine
 
     log = log or (lambda m: print(m, file=sys.stderr))
     cfg, state = prepared_state(10.0 if L_over_d is None else float(L_over_d), n_target, log=log)
-    nat = NativeEngine(cfg, threads=1)
-    nat.restore(state)
+    g = grains_of_native_state(cfg, state)
     raw = cfg.to_dict()
     raw["time"]["dt"] = DT
     raw["run"]["backend"] = "lammps"
     lcfg = RunConfig(raw)
     with LammpsEngine(lcfg, ranks) as eng:
-        eng.add_grains(nat.positions(), nat.radii(), nat.kinds(), velocities=nat.velocities(),
-                       spins=nat.sim.angular_velocities())
+        eng.add_grains(g["positions"], g["radii"], g["kinds"], velocities=g["velocities"],
+                       angular_velocities=g["angular_velocities"])
         eng.set_omega(0.4)
         sec, d0, d1 = time_steps(eng, steps, warmup)
         info = eng.info()
@@ -61,20 +59,12 @@ def main(argv=None):
     ap.add_argument("--ranks", default="1,2")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
-    from ..bench import bench_native, machine, prepared_state
+    from ..bench import prepared_state
+    from .base import bench_main
 
-    log = (lambda m: print(m, file=sys.stderr)) if a.json else print
-    cfg, state = prepared_state(10.0, a.n, log=log)
-    runs = []
-    for r in [int(v) for v in a.ranks.split(",") if v.strip()]:
-        runs.append(bench_native(cfg, state, a.steps, r))
-        runs.append(bench_lammps(a.n, a.steps, r, log=log))
-    for r in runs:
-        log(f"  {r['backend']:7s} threads={r['threads']}  N={r['n']:6d}  steps={r['steps']}  "
-            f"{r['seconds']:8.2f} s  {r['particle_steps_per_s']:.3e} particle-steps/s")
-    if a.json:
-        print(json.dumps({"runs": runs, "machine": machine()}, default=float))
-    return 0
+    ranks = [int(v) for v in a.ranks.split(",") if v.strip()]
+    return bench_main(a, [([r], [r]) for r in ranks], lambda log: prepared_state(10.0, a.n, log=log),
+                      lambda r, log: bench_lammps(a.n, a.steps, r, log=log))
 
 
 if __name__ == "__main__":

@@ -40,7 +40,8 @@ import numpy as np
 
 from ..config import G, RunConfig
 from ..errors import InputError
-from .lammps import DUMP_COLUMNS, LammpsEngine, _f, box_bounds, diagnostics_of, setup_commands, write_data
+from ..engine import Engine
+from .lammps import DUMP_COLUMNS, DumpArrays, LammpsEngine, _f, box_bounds, diagnostics_of, setup_commands, write_data
 
 __all__ = ["CLUSTER", "FRAME_COLUMNS", "schedule", "rotate_commands", "prepare", "ReplayEngine", "finish"]
 
@@ -150,7 +151,7 @@ def _read_frame(path) -> np.ndarray:
     return a[np.argsort(a[:, 0], kind="stable")]
 
 
-class ReplayEngine:
+class ReplayEngine(DumpArrays, Engine):
     """Plays a finished cluster job back through the Engine interface: fill → the settled
     bed; diagnostics/advance → the recorded settling checks, then (once the drum turns) one
     frame per advance. Not checkpointed (state() refuses: finish reads the frames again)."""
@@ -203,7 +204,7 @@ class ReplayEngine:
             self._settled = arr
         return self._settled
 
-    def _array(self):
+    def _state_array(self):
         if not self._frame:
             return self._settled_array()
         if self._cache is None or self._cache[0] != self._frame:
@@ -222,6 +223,12 @@ class ReplayEngine:
     # -- the interface ---------------------------------------------------------------------
     def fill(self, seed, pour=None):
         return len(self._radii)
+
+    def _place(self, radii, kinds, done, seed, gap):
+        raise NotImplementedError("a replayed LAMMPS cluster job places no grains")
+
+    def step(self, n):
+        raise NotImplementedError("a replayed LAMMPS cluster job advances by whole samples (advance)")
 
     def advance(self, t):
         if self._frame is None:
@@ -258,26 +265,11 @@ class ReplayEngine:
     def n(self):
         return len(self._radii)
 
-    def positions(self):
-        return self._array()[:, 3:6].copy()
-
-    def velocities(self):
-        return self._array()[:, 6:9].copy()
-
-    def angular_velocities(self):
-        return self._array()[:, 9:12].copy()
-
-    def radii(self):
-        return self._radii.copy()
-
-    def kinds(self):
-        return self._kinds.copy()
-
     def diagnostics(self):
         if self._frame is None:
             c = dict(self.meta["checks"][self._check])
             return dict(c, n=self.n)
-        d = diagnostics_of(self._array(), self._masses, self.config.R, self.config.L, self.periodic)
+        d = diagnostics_of(self._state_array(), self._masses, self.config.R, self.config.L, self.periodic)
         d.update(time=self.time, steps=self.steps, max_overlap_seen=max(self._seen, d["max_overlap"]))
         return d
 

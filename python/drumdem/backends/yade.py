@@ -68,8 +68,8 @@ import sys
 import numpy as np
 
 from ..config import G, PAIR_KINDS, RunConfig
-from ..engine import kinds_and_radii
 from ..errors import InputError
+from .base import ExternalEngine
 
 YADE_PY = "/usr/lib/x86_64-linux-gnu/yade-double/py"
 MIN_SEGMENTS = 128
@@ -229,7 +229,7 @@ def shell_facets(R: float, L: float, segments: int, rows: int = 1, material=-1, 
 
 # ----------------------------------------------------------------------------------------
 
-class YadeEngine:
+class YadeEngine(ExternalEngine):
     """The drum of a :class:`~drumdem.config.RunConfig` in stock YADE (see the module doc).
 
     ``threads``: OpenMP threads. YADE fixes its thread count at import: the first engine
@@ -290,6 +290,8 @@ class YadeEngine:
         finally:
             if prev != self._scene:
                 O.switchToScene(prev)
+
+    # fill: ExternalEngine.fill (the native batches, YADE does the falling)
 
     def close(self):
         """Free the scene's bodies (the scene slot itself stays; YADE cannot remove it)."""
@@ -401,35 +403,6 @@ class YadeEngine:
             self._masses = np.concatenate([self._masses, [O.bodies[i].state.mass for i in ids]])
         self._diag_cache = None
         return ids
-
-    # -- set-up ------------------------------------------------------------------------
-    def fill(self, seed: int, pour=None) -> int:
-        """Insert the config's N grains as :meth:`NativeEngine.fill` does (same kinds, radii,
-        RNG seeds and batches); YADE does the falling between batches."""
-        from .. import _drumdem as E
-
-        cfg = self.config
-        rng = np.random.default_rng(seed)
-        kinds, radii = kinds_and_radii(cfg, rng)
-        done, batch = 0, 0
-        gap = 1e-3 * cfg.d
-        while done < len(kinds):
-            helper = E.Simulation(cfg.sim_params(1))
-            if done:
-                helper.add_particles(self.positions(), self.radii(), self.kinds())
-            placed = helper.insert_random(radii[done:], kinds[done:], seed * 1000003 + batch, 2000, gap)
-            if placed:
-                self.add_grains(helper.positions()[done:done + placed], radii[done:done + placed],
-                                kinds[done:done + placed])
-            done += placed
-            batch += 1
-            if pour:
-                pour(done, len(kinds))
-            if done < len(kinds):
-                if batch > 200:
-                    raise RuntimeError(f"could not insert {len(kinds) - done} of {len(kinds)} grains")
-                self.advance(cfg["protocol"]["pour_interval"])
-        return done
 
     # -- time --------------------------------------------------------------------------
     def step(self, n: int):

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import RunConfig
+from .base import bench_main, grains_of_native_state
 
 PYTHON = "/usr/bin/python3"
 PYDIR = Path(__file__).resolve().parents[2]  # python/
@@ -51,15 +52,8 @@ def _prepared(n_target_or_config, L_over_d=None, log=None):
 
 
 def yade_state_from_native(cfg: RunConfig, state: dict) -> dict:
-    """The grains of a native checkpoint in id order: positions, velocities, angular
-    velocities (N, 3), radii, kinds."""
-    from ..engine import NativeEngine
-
-    eng = NativeEngine(cfg, threads=1)
-    eng.restore(state)
-    return {"positions": eng.positions(), "velocities": eng.velocities(),
-            "angular_velocities": eng.sim.angular_velocities(), "radii": eng.radii(),
-            "kinds": eng.kinds().astype(np.uint8)}
+    """The grains of a native checkpoint in id order (:func:`.base.grains_of_native_state`)."""
+    return grains_of_native_state(cfg, state)
 
 
 def bench_yade(n_target_or_config=None, steps: int = 500, threads: int = 1, *, warmup: int = 200,
@@ -135,22 +129,9 @@ def main(argv=None):
         rec = _worker(a.worker, a.steps, int(a.threads), a.warmup)
         print(json.dumps(rec, default=float))
         return 0
-    from ..bench import bench_native, machine
-
-    log = (lambda m: print(m, file=sys.stderr)) if a.json else print
-    runs = []
     threads = [int(t) for t in a.threads.split(",") if t.strip()]
-    cfg, state = _prepared(a.n, log=log)
-    for t in threads:
-        runs.append(bench_native(cfg, state, a.steps, t))
-    for t in threads:
-        runs.append(bench_yade(a.n, a.steps, t, warmup=a.warmup, log=log))
-    for r in runs:
-        log(f"  {r['backend']:7s} threads={r['threads']}  N={r['n']:6d}  steps={r['steps']}  "
-            f"{r['seconds']:8.2f} s  {r['particle_steps_per_s']:.3e} particle-steps/s")
-    if a.json:
-        print(json.dumps({"runs": runs, "machine": machine()}, default=float))
-    return 0
+    return bench_main(a, [(threads, threads)], lambda log: _prepared(a.n, log=log),
+                      lambda t, log: bench_yade(a.n, a.steps, t, warmup=a.warmup, log=log))
 
 
 if __name__ == "__main__":

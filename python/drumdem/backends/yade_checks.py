@@ -345,22 +345,13 @@ def native_collide(pair, clip=True, tangential="spring_slider", steps_per_contac
                    refine=100):
     """``validate.collide`` with the tangential law selectable (a head-on collision has no
     tangential motion, so the law must not matter: the tests check it is bit-identical)."""
-    orig = V._params
-    V._params = lambda threads=1: _native_params(tangential)  # noqa: E731
-    try:
-        return V.collide(pair, clip, steps_per_contact=steps_per_contact, v0=v0, refine=refine)
-    finally:
-        V._params = orig
+    return V.collide(pair, clip, steps_per_contact=steps_per_contact, v0=v0, refine=refine,
+                     params=_native_params(tangential))
 
 
 def native_slide(wall, tangential="spring_slider", **kw):
     """``validate.slide`` with the tangential law selectable."""
-    orig = V._params
-    V._params = lambda threads=1: _native_params(tangential)  # noqa: E731
-    try:
-        return V.slide(wall, **kw)
-    finally:
-        V._params = orig
+    return V.slide(wall, params=_native_params(tangential), **kw)
 
 
 # ----------------------------------------------------------------------------------------
