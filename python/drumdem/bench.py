@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import stages
 from .config import RunConfig
 from .engine import NativeEngine
 
@@ -93,13 +94,9 @@ def prepared_state(L_over_d: float, n_target=None, log=print, threads=None) -> t
     log(f"bench: preparing a flowing drum, N = {cfg.grain_count()} (once; cached in {CACHE}): "
         f"about {est['seconds'] / 60:.0f} min")
     eng = NativeEngine(soft, threads=threads)
-    eng.fill(soft["run"]["seed"])
-    ke_limit = 1e-4 * soft.masses()[0] * 9.81 * soft.d
-    for _ in range(SETTLE_CHECKS):
-        if eng.diagnostics()["kinetic_energy"] / eng.n < ke_limit:
-            break
-        eng.advance(SETTLE_CHECK)
-    eng.set_omega(0.4)
+    stages.fill(eng, soft)
+    stages.settle(eng, stages.settle_limit(soft, 1e-4), SETTLE_CHECK, math.inf, max_checks=SETTLE_CHECKS)
+    stages.spin(eng, 0.4, reset_overlap=False)
     eng.advance(SPIN_SOFT)  # rotate until the surface reaches the dynamic angle and flows
     # ramp to s = 1 at the s = 1 time step: s_k = 0.01^(1 - k/K)
     ramp_steps, chunks = RAMP_STEPS, 100

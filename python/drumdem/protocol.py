@@ -27,15 +27,21 @@ import subprocess
 import sys
 import time
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
 from .config import G, RunConfig, check_threads
+from . import stages
 from .engine import Engine, health_from_arrays
 from .errors import InputError, RunError, WriteError, os_cause
 from .measure import frame_metrics
+from .measurements import (SERIES_KEYS, CheckpointFieldError, FlowMeasurement, ProfileMeasurement,
+                           Sample, SeriesMeasurement)
+from .measurements import flatten as _flatten  # noqa: F401  (checkpoint helpers, kept importable here)
+from .measurements import unflatten as _unflatten  # noqa: F401
 from .output import atomic_open
 
 PHASES = ("fill", "settle", "spin", "window", "done")
@@ -43,8 +49,6 @@ CHECKPOINT = "checkpoint.npz"
 CHECKPOINT_VERSION = 2   # plain arrays + JSON, no pickle; 1 was the pickled measurement state
 LOCK = ".lock"
 RUN_FILES = ("config.json", "run.json", CHECKPOINT)  # a folder holding one of these is a run folder
-SERIES_KEYS = ("t",) + ("mean_slope", "s_c", "s_e", "S", "slope_foot", "slope_top", "asymmetry",
-                        "a2", "a3", "omega_bed")
 # The run guard (DrumRun._guard) stops a run whose state is broken: a NaN/inf, a grain centre
 # outside the drum, or an overlap above this many grain diameters d (since the last reset:
 # fill and settle, then the rotating phase). The committed runs stay below 0.14 d at fill and
@@ -136,36 +140,6 @@ def _jsonable(v):
     raise TypeError(f"not JSON serialisable: {type(v)}")
 
 
-def _flatten(prefix, obj, out):
-    """A nested tuple of ints and arrays (an accumulator's state) as named plain arrays:
-    ``prefix.0``, ``prefix.1.2``, … (no pickle: a checkpoint is data, never code)."""
-    if isinstance(obj, (tuple, list)):
-        out[f"{prefix}.n"] = np.array(len(obj), dtype=np.int64)
-        for i, v in enumerate(obj):
-            _flatten(f"{prefix}.{i}", v, out)
-    else:
-        a = np.asarray(obj)
-        if a.dtype == object:
-            raise TypeError(f"{prefix}: not a plain array")
-        out[prefix] = a
-    return out
-
-
-def _unflatten(prefix, z):
-    key = f"{prefix}.n"
-    if key in z:
-        n = int(z[key])
-        if not 0 <= n <= 64:
-            raise ValueError(f"{key} = {n}")
-        return tuple(_unflatten(f"{prefix}.{i}", z) for i in range(n))
-    a = z[prefix]
-    if a.ndim == 0:
-        return a.item()
-    if not np.issubdtype(a.dtype, np.number):
-        raise ValueError(f"{prefix} is not numeric")
-    return a
-
-
 def _save_npz(path: Path, arrays: dict):
     """Write a checkpoint atomically (a temporary file beside it, fsynced, renamed over it).
     Whatever fails (a full disk: ENOSPC), the temporary file is removed and the previous
@@ -200,10 +174,14 @@ class DrumRun:
     continues from the folder's checkpoint."""
 
     def __init__(self, config: RunConfig, out, *, threads=None, resume=False, progress=True,
-                 log=None, wait_for_lock=False, status_every=None, engine_factory=None):
+                 log=None, wait_for_lock=False, status_every=None, engine_factory=None,
+                 measurements=None):
         # engine_factory(config, threads, workdir=out) -> engine; default make_engine (the
         # LAMMPS cluster path passes an engine that replays a finished LAMMPS job's dumps)
         self.engine_factory = engine_factory
+        # measurements(config) -> [Measurement, ...]: measured beside the default ones
+        # (drumdem.measurements; e.g. PlateMobilisation.of), checkpointed and written alike
+        self.extra_measurements = measurements
         self.wait_for_lock = wait_for_lock
         self.status_every = status_every  # wall s between status lines through log (drumdem.status); None: none
         self.config = config
@@ -213,14 +191,14 @@ class DrumRun:
         self.progress = progress
         self.log = log or (lambda msg: print(msg, file=sys.stderr))
         cfg = config
-        self.period = cfg.rotation_period()
         om = cfg["drum"]["omega"]
-        pr = cfg["protocol"]
         if om <= 0:
             raise InputError("drum.omega", om, "must be > 0 for a run (the drum has to rotate)")
-        self.sample_dt = self.period / pr["samples_per_rotation"]
-        self.n_transient = round(pr["transient_rotations"] * pr["samples_per_rotation"])
-        self.n_window = max(1, round(pr["window_rotations"] * pr["samples_per_rotation"]))
+        self.schedule = stages.Schedule.of(cfg)
+        self.period = self.schedule.period
+        self.sample_dt = self.schedule.sample_dt
+        self.n_transient = self.schedule.n_transient
+        self.n_window = self.schedule.n_window
         # snapshots at evenly spaced samples of the window (the last one included)
         k = cfg["output"]["snapshots"]
         self.snapshot_samples = sorted({round((i + 1) * self.n_window / k) - 1 for i in range(k)}) if k else []
@@ -252,6 +230,12 @@ class DrumRun:
                                   periodic=cfg["drum"]["periodic"])
         flow = FlowField(cfg.R, cfg.L, cell_size=ms["grid_d"] * cfg.d)
         return prof, flow
+
+    def _measurement_list(self, prof, flow) -> list:
+        """The run's measurements: profile, flow, the time series (the checkpoint's order),
+        then the extra ones."""
+        extra = list(self.extra_measurements(self.config)) if self.extra_measurements else []
+        return [ProfileMeasurement(prof), FlowMeasurement(flow), SeriesMeasurement(self.period)] + extra
 
     def _guard(self, engine, state):
         """The physics guard, read-only: stop the run (RunError, exit 1, one line) at the
@@ -291,7 +275,7 @@ class DrumRun:
             timings[phase] = timings.get(phase, 0.0) + now - last
             self._clock = (phase, now)
 
-    def _checkpoint(self, engine, state, prof, flow, force=False):
+    def _checkpoint(self, engine, state, measurements, force=False):
         now = time.monotonic()
         if not force and now - self._last_ckpt < self.config["output"]["checkpoint_interval"]:
             return
@@ -307,14 +291,13 @@ class DrumRun:
         meta = dict(state, config_hash=self.config.hash(), omega=self._omega,
                     checkpoint_version=CHECKPOINT_VERSION, fingerprint=self._fingerprint)
         arrays["meta"] = np.frombuffer(json.dumps(meta, default=_jsonable).encode(), dtype=np.uint8)
-        _flatten("measure_profile", prof._acc.get_state(), arrays)
-        _flatten("measure_flow", flow._acc.get_state(), arrays)
-        arrays["series"] = np.asarray(self._series, dtype=float).reshape(-1, len(SERIES_KEYS))
+        for m in measurements:
+            m.save(arrays)
         _save_npz(self.out / CHECKPOINT, arrays)
         self._last_ckpt = now
         self._last_good = (state["phase"], engine.time)
 
-    def _load_checkpoint(self, engine, prof, flow):
+    def _load_checkpoint(self, engine, measurements):
         """Restore a checkpoint, or refuse it with one line (InputError): a checkpoint is
         data from disk — plain arrays and JSON, read with allow_pickle=False, every field
         checked before use (the engine checks its own arrays again)."""
@@ -357,24 +340,22 @@ class DrumRun:
                 for k, a in engine_state.items():
                     if not np.issubdtype(a.dtype, np.number):
                         raise refuse(f"engine array '{k}' is not numeric")
-                ps = _unflatten("measure_profile", z)
-                fs = _unflatten("measure_flow", z)
-                series = z["series"] if "series" in files else np.zeros((0, len(SERIES_KEYS)))
-                if series.ndim != 2 or series.shape[1] != len(SERIES_KEYS):
-                    raise refuse("'series' has the wrong shape")
+                try:  # every measurement's arrays read (and checked) before anything is restored
+                    loaded = [(m, m.read(z)) for m in measurements]
+                except CheckpointFieldError as err:
+                    raise refuse(str(err)) from None
                 # Ω first: a parameter change invalidates the engine's cached forces, and the
                 # restored state must keep the checkpoint's own (bit-for-bit continuation)
                 self._omega = float(meta.pop("omega"))
                 engine.set_omega(self._omega)
                 engine.restore(engine_state)
-            prof._acc.set_state(ps)
-            flow._acc.set_state(fs)
+            for m, st in loaded:
+                m.restore(st)
         except InputError:
             raise
         except (zipfile.BadZipFile, OSError, EOFError, KeyError, ValueError, TypeError, IndexError,
                 RuntimeError, UnicodeDecodeError) as err:
             raise refuse(f"{type(err).__name__}: {err}") from None
-        self._series = [list(map(float, row)) for row in series]
         for k in ("config_hash", "checkpoint_version", "fingerprint"):
             meta.pop(k, None)
         meta["resumed"] = meta.get("resumed", 0) + 1
@@ -464,14 +445,14 @@ class DrumRun:
 
         engine = (self.engine_factory or make_engine)(cfg, self.threads, workdir=self.out)
         prof, flow = self.__dict__.pop("_measures", None) or self._measurements()
+        measurements = self._measurement_list(prof, flow)
         self._last_good = None        # (phase, simulated time) of the last checkpoint written
         self._fingerprint = engine.fingerprint()
-        self._series = []             # one row of SERIES_KEYS per sample since the drum started
         self._omega = 0.0
         self._clock = None            # (phase, last tick) while a timed phase runs
         self._last_ckpt = time.monotonic()
         if self.resume and ckpt.exists():
-            state = self._load_checkpoint(engine, prof, flow)
+            state = self._load_checkpoint(engine, measurements)
             self._last_good = (state["phase"], engine.time)
             self.log(f"resuming {self.out} at phase {state['phase']}, t = {engine.time:.4g} s")
             before = (state.get("segments") or [{}])[-1].get("engine", {}).get("threads")
@@ -491,7 +472,7 @@ class DrumRun:
 
         timings = state["timings"]
         m_d = cfg.masses()[0]
-        ke_limit = cfg["protocol"]["settle_ke"] * m_d * G * cfg.d
+        ke_limit = stages.settle_limit(cfg)
         status = None
         if self.status_every:
             from .status import StatusLog
@@ -510,7 +491,7 @@ class DrumRun:
         if state["phase"] == "fill":
             def fill():
                 try:
-                    engine.fill(cfg["run"]["seed"])
+                    stages.fill(engine, cfg)
                 except RunError:
                     raise
                 except RuntimeError as err:  # the drum would not take its grains: one line, exit 1
@@ -518,7 +499,7 @@ class DrumRun:
             timed("fill", fill)
             self._guard(engine, state)
             state["phase"] = "settle"
-            self._checkpoint(engine, state, prof, flow, force=True)
+            self._checkpoint(engine, state, measurements, force=True)
 
         # 2. settle
         if state["phase"] == "settle":
@@ -527,79 +508,83 @@ class DrumRun:
                 bar = self._bar(pr["settle_max_time"], "settle")
                 if status:
                     status.start(engine.n)
-                while True:
-                    d = engine.diagnostics()
+
+                def observe(d, ke, elapsed):
                     self._guard(engine, state)
-                    ke = d["kinetic_energy"] / max(engine.n, 1)
-                    if status and (status.due() or ke < ke_limit or state["settle_time"] >= pr["settle_max_time"]):
+                    if status and (status.due() or ke < ke_limit or elapsed >= pr["settle_max_time"]):
                         status.line("settle", engine.time, None, ke, d.get("contacts"),
                                     d.get("max_overlap", float("nan")) / cfg.d)
-                    if ke < ke_limit:
-                        state["settled"] = True
-                        break
-                    if state["settle_time"] >= pr["settle_max_time"]:
+                    if ke >= ke_limit and elapsed >= pr["settle_max_time"]:
                         self.log(f"warning: not settled after {pr['settle_max_time']} s "
                                  f"(KE/grain = {ke / (m_d * G * cfg.d):.3g} m g d); rotating anyway")
-                        break
-                    engine.advance(pr["settle_check"])
-                    state["settle_time"] += pr["settle_check"]
+
+                def after(elapsed, ke):
+                    state["settle_time"] = elapsed
                     if bar:
                         bar.update(min(pr["settle_check"], bar.total - bar.n))
                         bar.set_postfix_str(f"KE/grain {ke / (m_d * G * cfg.d):.2e} m g d")
-                    self._checkpoint(engine, state, prof, flow)
+                    self._checkpoint(engine, state, measurements)
+
+                settled, _ = stages.settle(engine, ke_limit, pr["settle_check"], pr["settle_max_time"],
+                                           state["settle_time"], observe=observe, after=after)
+                if settled:
+                    state["settled"] = True
                 if bar:
                     bar.close()
             timed("settle", settle)
-            self._record_fill(engine, state, prof)
-            engine.reset_max_overlap()  # from here on: the largest overlap while rotating
+            self._record_fill(engine, state)
             self._omega = cfg["drum"]["omega"]
-            engine.set_omega(self._omega)
+            stages.spin(engine, self._omega)  # from here on: the largest overlap while rotating
             state["phase"] = "spin"
             state["spin_start"] = engine.time
-            self._checkpoint(engine, state, prof, flow, force=True)
+            self._checkpoint(engine, state, measurements, force=True)
 
         # 3–4. rotate: transient chunks, then the sampled window
         if state["phase"] in ("spin", "window"):
-            total = self.n_transient + self.n_window
-            def spin():
+            total = self.schedule.total
+
+            def rotate():
                 bar = self._bar(total * self.sample_dt, "rotate", initial=state["chunk"] * self.sample_dt)
                 snaps = self.out / "snapshots"
                 ms = cfg["measure"]
                 if status:
                     status.start(engine.n)
-                while state["chunk"] < total:
-                    engine.advance(self.sample_dt)
+
+                def each(chunk):
                     self._guard(engine, state)  # read-only (no diagnostics(): the trajectory stays)
-                    k = state["chunk"] - self.n_transient
+                    k = chunk - self.n_transient
                     pos, rad, vel = engine.positions(), engine.radii(), engine.velocities()
                     fm = frame_metrics(pos, rad, vel, cfg.R, cfg.L, bin_width=ms["bin_width_d"] * cfg.d,
                                        slice_width=ms["slice_width_d"] * cfg.d,
                                        periodic=cfg["drum"]["periodic"])
-                    self._series.append([engine.time - state["spin_start"]] + [fm[c] for c in SERIES_KEYS[1:]])
+                    sample = Sample(engine, k, engine.time - state["spin_start"], pos, rad, vel, fm)
                     if k >= 0:
                         state["phase"] = "window"
-                        prof.accumulate(pos, rad)
-                        flow.accumulate(pos, rad, vel)
-                        if k in self.snapshot_samples:
-                            self._snapshot(engine, snaps, state, pos, rad, vel)
-                    state["chunk"] += 1
+                    for m in measurements:
+                        if k >= 0 or not m.window_only:
+                            m.accumulate(sample)
+                    if k >= 0 and k in self.snapshot_samples:
+                        self._snapshot(engine, snaps, state, pos, rad, vel)
+                    state["chunk"] = chunk + 1
                     if status and (status.due() or state["chunk"] >= total):  # read-only: no diagnostics()
-                        status.rotate_line(state["phase"], engine.time, self._series[-1][0] / self.period,
+                        status.rotate_line(state["phase"], engine.time, sample.t / self.period,
                                            pos, rad, vel, fm, cfg)
                     if bar:
                         bar.update(min(self.sample_dt, bar.total - bar.n))  # no round-off past 100 %
                         bar.set_postfix_str(f"Ω t = {(engine.time - state['spin_start']) / self.period:.2f} rot")
                     if state["chunk"] < total:
-                        self._checkpoint(engine, state, prof, flow)
+                        self._checkpoint(engine, state, measurements)
+
+                stages.rotate(engine, self.sample_dt, state["chunk"], total, each)
                 if bar:
                     bar.close()
-            timed("rotate", spin)
+            timed("rotate", rotate)
             state["phase"] = "done"
             # what was computed survives a failure while writing the outputs (a full disk):
             # --resume then only writes them
-            self._checkpoint(engine, state, prof, flow, force=True)
+            self._checkpoint(engine, state, measurements, force=True)
 
-        return self._finish(engine, state, prof, flow)
+        return self._finish(engine, state, measurements)
 
     def _bar(self, total, desc, initial=0.0):
         if not self.progress or getattr(self, "_status", None):
@@ -614,7 +599,7 @@ class DrumRun:
         self.__dict__.setdefault("_bars", []).append(bar)
         return bar
 
-    def _record_fill(self, engine, state, prof):
+    def _record_fill(self, engine, state):
         from .measure import measured_fill_fraction
 
         cfg = self.config
@@ -646,23 +631,40 @@ class DrumRun:
         write_pvd(self.out / "snapshots.pvd", entries)
         write_pvd(self.out / "drum.pvd", [(t, d) for t, _, d in state["snapshots"]])
 
-    def _finish(self, engine, state, prof, flow) -> dict:
+    # -- the outputs: analysis, writers, pictures, provenance ------------------------------
+    def _finish(self, engine, state, measurements) -> dict:
+        t0 = time.monotonic()
+        analysis = self._analyse(measurements)
+        for m in measurements:
+            m.write(self.out, analysis)
+        if self.config["output"]["pictures"]:
+            self._pictures(engine, analysis)
+        state["timings"]["outputs"] = time.monotonic() - t0
+        record = self._provenance(engine, state, analysis)
+        _atomic_json(self.out / "run.json", record)  # written last: its presence means complete
+        try:
+            (self.out / CHECKPOINT).unlink()
+        except FileNotFoundError:
+            pass
+        return record
+
+    def _analyse(self, measurements) -> "Analysis":
+        """What the run's measurements say: the flowing layer, the S index, the model fit
+        with its curve, the Eq. 1 fit, the shape with errors from blocks of the window (not
+        from the spread of the instantaneous surface), the bed's rotation rate, the steady
+        state. A part that cannot be measured is logged and left None; the rest is kept."""
         from . import metrics
         from .fit import fit_profile
         from .measure import eq1_pairs, fit_eq1, flowing_layer
-        from .output import (profile_png, side_view_png, write_flow_csv, write_profile_csv, write_series_csv,
-                             write_surface_xz_csv)
 
-        cfg, out = self.config, self.out
-        t0 = time.monotonic()
-        write_profile_csv(out / "profile.csv", prof)
-        write_surface_xz_csv(out / "surface_xz.csv", prof)
+        cfg = self.config
+        prof = _measurement(measurements, ProfileMeasurement).profile
+        flow = _measurement(measurements, FlowMeasurement).field
         layer = None
         try:
             layer = flowing_layer(flow, prof.x, prof.y, L=None if cfg["drum"]["periodic"] else cfg.L)
         except Exception as err:  # a bed that did not flow has no layer; say so, keep the rest
             self.log(f"warning: no flowing layer measured ({err})")
-        write_flow_csv(out / "flow.csv", flow, layer)
 
         x, y, sd = prof.x / cfg.R, prof.y / cfg.R, prof.y_std / cfg.R
         ok = np.isfinite(y)
@@ -690,16 +692,7 @@ class DrumRun:
             except Exception as err:
                 self.log(f"warning: Eq. 1 fit failed ({err})")
 
-        if cfg["output"]["pictures"]:
-            title = (f"R={cfg['drum']['R_over_d']:g}d L={cfg['drum']['L_over_d']:g}d "
-                     f"Ω={cfg['drum']['omega']:g} rad/s Λ={lam:.3f} μ_plate={cfg.contact('plates')['mu']:g}")
-            side_view_png(out / "side_view.png", engine.positions(), engine.radii(), engine.velocities(),
-                          cfg.R, profile=prof, title=title)
-            profile_png(out / "profile.png", prof, model_curve=model_curve, title=title)
-        # shape beyond the S index, with errors from blocks of the window (not from the
-        # spread of the instantaneous surface), the bed's rotation rate, steady state
-        series = np.asarray(self._series, dtype=float).reshape(-1, len(SERIES_KEYS))
-        write_series_csv(out / "timeseries.csv", series, SERIES_KEYS, self.period)
+        series = _measurement(measurements, SeriesMeasurement).array()
         rot = series[:, 0] / self.period
         win0 = self.n_transient * self.sample_dt / self.period
         in_win = rot > win0 + 1e-9
@@ -718,13 +711,29 @@ class DrumRun:
             self.log("warning: the mean slope was not steady when the window began at "
                      f"{win0:.2f} rotations ({'settled at ' + format(when, '.2f') if when is not None else 'still drifting by ' + format(steady['window_drift'], '.3f')}): "
                      "raise protocol.transient_rotations")
-        if cfg["output"]["pictures"]:
-            from .output import steady_state_png
+        title = (f"R={cfg['drum']['R_over_d']:g}d L={cfg['drum']['L_over_d']:g}d "
+                 f"Ω={cfg['drum']['omega']:g} rad/s Λ={lam:.3f} μ_plate={cfg.contact('plates')['mu']:g}")
+        return Analysis(summary=summary, layer=layer, model_curve=model_curve, steady=steady, series=series,
+                        rotations=rot, window_start=win0, title=title, profile=prof)
 
-            steady_state_png(out / "steady_state.png", rot, series[:, SERIES_KEYS.index("mean_slope")],
-                             series[:, SERIES_KEYS.index("omega_bed")] / om, win0, steady=steady, title=title)
+    def _pictures(self, engine, analysis):
+        """side_view.png, profile.png, steady_state.png (output.pictures)."""
+        from .output import profile_png, side_view_png, steady_state_png
+
+        cfg, out, a = self.config, self.out, analysis
+        side_view_png(out / "side_view.png", engine.positions(), engine.radii(), engine.velocities(),
+                      cfg.R, profile=a.profile, title=a.title)
+        profile_png(out / "profile.png", a.profile, model_curve=a.model_curve, title=a.title)
+        om = cfg["drum"]["omega"]
+        steady_state_png(out / "steady_state.png", a.rotations, a.series[:, SERIES_KEYS.index("mean_slope")],
+                         a.series[:, SERIES_KEYS.index("omega_bed")] / om, a.window_start, steady=a.steady,
+                         title=a.title)
+
+    def _provenance(self, engine, state, analysis) -> dict:
+        """run.json's record: config, derived quantities, code, engine, machine, timings,
+        protocol, diagnostics, results, steady state, segments, files, warnings."""
+        cfg, out = self.config, self.out
         timings = state["timings"]
-        timings["outputs"] = time.monotonic() - t0
         diag = engine.diagnostics()
         steps = diag.get("steps", 0)
         rotate_steps = round((self.n_transient + self.n_window) * self.sample_dt / engine.dt)
@@ -739,7 +748,7 @@ class DrumRun:
                             rotate_particle_steps_per_s=(engine.n * rotate_steps / timings["rotate"]
                                                          if timings.get("rotate") else None)),
             "protocol": {"settled": state["settled"], "settle_time": state["settle_time"],
-                         "settled_at": state.get("settled_at"), "samples": prof.n_frames,
+                         "settled_at": state.get("settled_at"), "samples": analysis.profile.n_frames,
                          "sample_interval": self.sample_dt, "transient_samples": self.n_transient,
                          "resumed": state.get("resumed", 0)},
             "fill_fraction": state["fill_fraction"],
@@ -752,8 +761,8 @@ class DrumRun:
                 "n": engine.n,
                 "settled": state.get("settled_diagnostics"),
             },
-            "results": summary,
-            "steady_state": {"quantity": "mean_slope", **steady},
+            "results": analysis.summary,
+            "steady_state": {"quantity": "mean_slope", **analysis.steady},
             "segments": state.get("segments", []),
             "files": sorted(str(p.relative_to(out)) for p in out.rglob("*")
                             if p.is_file() and not p.name.startswith(".") and p.name != CHECKPOINT),
@@ -769,13 +778,25 @@ class DrumRun:
             record.setdefault("warnings", []).append(
                 f"the segments of this run ran with {threads} threads: the result may differ bit-wise "
                 "from an uninterrupted run")
-        _atomic_json(out / "run.json", record)  # written last: its presence means complete
-        try:
-            (out / CHECKPOINT).unlink()
-        except FileNotFoundError:
-            pass
         return record
 
+
+@dataclass
+class Analysis:
+    """What DrumRun._analyse derives from the measurements, for the writers and pictures."""
+    summary: dict
+    layer: object
+    model_curve: object
+    steady: dict
+    series: np.ndarray
+    rotations: np.ndarray
+    window_start: float
+    title: str
+    profile: object
+
+
+def _measurement(measurements, kind):
+    return next(m for m in measurements if isinstance(m, kind))
 
 def run(config: RunConfig, out, **kwargs) -> dict:
     return DrumRun(config, out, **kwargs).run()

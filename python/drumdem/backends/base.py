@@ -21,10 +21,24 @@ import numpy as np
 
 from ..engine import Engine
 
-__all__ = ["ExternalEngine", "grains_of_native_state", "bench_main"]
+__all__ = ["GrainArrays", "ExternalEngine", "grains_of_native_state", "bench_record", "bench_main"]
 
 
-class ExternalEngine(Engine):
+class GrainArrays:
+    """radii(), kinds(), masses() of an engine that keeps ``_radii``, ``_kinds``, ``_masses``
+    (id order) itself."""
+
+    def radii(self):
+        return self._radii.copy()
+
+    def kinds(self):
+        return self._kinds.copy()
+
+    def masses(self):
+        return self._masses.copy()
+
+
+class ExternalEngine(GrainArrays, Engine):
     """An engine driving another program (see the module doc)."""
 
     _max_overlap_seen = 0.0
@@ -60,6 +74,21 @@ def grains_of_native_state(cfg, state: dict) -> dict:
     return {"positions": eng.positions(), "velocities": eng.velocities(),
             "angular_velocities": eng.angular_velocities(), "radii": eng.radii(),
             "kinds": eng.kinds().astype(np.uint8)}
+
+
+def bench_record(backend: str, threads: int, n: int, steps: int, seconds: float, d0: dict, d1: dict,
+                 d: float, warmup: int, dt: float, **extra) -> dict:
+    """A bench run's record for a backend (``d0``, ``d1``: diagnostics before and after the
+    timed steps, ``d``: the grain diameter [m]): the common keys, then ``extra``."""
+    rec = {"backend": backend, "threads": threads, "n": n, "steps": steps, "seconds": seconds,
+           "particle_steps_per_s": n * steps / seconds}
+    rec.update(extra)
+    rec.update({"warmup_steps": warmup, "dt": dt,
+                "contacts_per_grain": 2 * d1["grain_contacts"] / n,
+                "kinetic_energy_per_grain": d1["kinetic_energy"] / n,
+                "kinetic_energy_per_grain_before": d0["kinetic_energy"] / n,
+                "max_overlap_over_d": d1["max_overlap"] / d, "outside": d1["outside"]})
+    return rec
 
 
 def bench_main(a, counts, prepare, bench_other):

@@ -101,7 +101,7 @@ import numpy as np
 
 from ..config import G, PAIR_KINDS, RunConfig
 from ..errors import InputError, RunError
-from .base import ExternalEngine
+from .base import ExternalEngine, GrainArrays
 
 __all__ = ["LammpsError", "check_lammps", "lammps_ranks", "find_lmp", "find_mpirun", "launcher", "pair_constants",
            "wall_constants", "setup_commands", "write_data", "read_dump", "contacts_of", "diagnostics_of",
@@ -569,7 +569,7 @@ def diagnostics_of(a, masses, R, L, periodic) -> dict:
 
 # ----------------------------------------------------------------------------------------
 
-class DumpArrays:
+class DumpArrays(GrainArrays):
     """The grain arrays of an engine that reads LAMMPS's per-atom rows (DUMP_COLUMNS, id
     order) from ``_state_array()`` and keeps ``_radii``, ``_kinds``, ``_masses`` itself: the
     live LAMMPS engine and the replay of a cluster job (lammps_cluster.ReplayEngine)."""
@@ -583,14 +583,6 @@ class DumpArrays:
     def angular_velocities(self):
         return self._state_array()[:, 9:12].copy()
 
-    def radii(self):
-        return self._radii.copy()
-
-    def kinds(self):
-        return self._kinds.copy()
-
-    def masses(self):
-        return self._masses.copy()
 
 
 class LammpsEngine(DumpArrays, ExternalEngine):

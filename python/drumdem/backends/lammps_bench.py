@@ -22,7 +22,7 @@ __all__ = ["bench_lammps"]
 def bench_lammps(n_target=None, steps: int = 2000, ranks: int = 1, *, warmup: int = 200, L_over_d=None,
                  log=None) -> dict:
     from ..bench import DT, prepared_state, time_steps
-    from .base import grains_of_native_state
+    from .base import bench_record, grains_of_native_state
     from .lammps import LammpsEngine
 
     log = log or (lambda m: print(m, file=sys.stderr))
@@ -39,16 +39,10 @@ def bench_lammps(n_target=None, steps: int = 2000, ranks: int = 1, *, warmup: in
         sec, d0, d1 = time_steps(eng, steps, warmup)
         info = eng.info()
         n = eng.n
-    return {"backend": "lammps", "threads": ranks, "ranks": ranks, "n": n, "steps": steps, "seconds": sec,
-            "particle_steps_per_s": n * steps / sec, "L_over_d": cfg["drum"]["L_over_d"],
-            "lammps_version": info["lammps_version"], "command": " ".join(info["command"]),
-            "law": "pair granular hooke/linear_nohistory, limit_damping; region walls",
-            "warmup_steps": warmup, "dt": DT,
-            "contacts_per_grain": 2 * d1["grain_contacts"] / n,
-            "kinetic_energy_per_grain": d1["kinetic_energy"] / n,
-            "kinetic_energy_per_grain_before": d0["kinetic_energy"] / n,
-            "max_overlap_over_d": d1["max_overlap"] / cfg.d, "outside": d1["outside"]}
-
+    return bench_record("lammps", ranks, n, steps, sec, d0, d1, cfg.d, warmup, DT, ranks=ranks,
+                        L_over_d=cfg["drum"]["L_over_d"], lammps_version=info["lammps_version"],
+                        command=" ".join(info["command"]),
+                        law="pair granular hooke/linear_nohistory, limit_damping; region walls")
 
 def main(argv=None):
     import argparse

@@ -473,15 +473,6 @@ class YadeEngine(ExternalEngine):
     def angular_velocities(self):
         return self._vec("angVel")
 
-    def radii(self):
-        return self._radii.copy()
-
-    def kinds(self):
-        return self._kinds.copy()
-
-    def masses(self):
-        return self._masses.copy()
-
     def _contacts(self):
         """(max overlap, grain contacts, wall contacts, elastic energy) over real interactions."""
         deepest, grain, wall, elastic = 0.0, 0, 0, 0.0

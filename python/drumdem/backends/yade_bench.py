@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from ..config import RunConfig
-from .base import bench_main, grains_of_native_state
+from .base import bench_main, bench_record, grains_of_native_state
 
 PYTHON = "/usr/bin/python3"
 PYDIR = Path(__file__).resolve().parents[2]  # python/
@@ -103,16 +103,10 @@ def _worker(path, steps, threads, warmup):
     sec, d0, d1 = time_steps(eng, steps, warmup)
     info = eng.info()
     n = eng.n
-    return {"backend": "yade", "threads": threads, "n": n, "steps": steps, "seconds": sec,
-            "particle_steps_per_s": n * steps / sec,
-            "openmp_threads": info["openmp_threads_at_import"], "yade_version": info["yade_version"],
-            "law": "spring_slider (Law2_ScGeom_ViscElPhys_Basic)", "shell_segments": info["shell"],
-            "warmup_steps": warmup, "build_seconds": t_build, "dt": eng.dt,
-            "contacts_per_grain": 2 * d1["grain_contacts"] / n,
-            "kinetic_energy_per_grain": d1["kinetic_energy"] / n,
-            "kinetic_energy_per_grain_before": d0["kinetic_energy"] / n,
-            "max_overlap_over_d": d1["max_overlap"] / cfg.d, "outside": d1["outside"]}
-
+    return bench_record("yade", threads, n, steps, sec, d0, d1, cfg.d, warmup, eng.dt,
+                        openmp_threads=info["openmp_threads_at_import"], yade_version=info["yade_version"],
+                        law="spring_slider (Law2_ScGeom_ViscElPhys_Basic)", shell_segments=info["shell"],
+                        build_seconds=t_build)
 
 def main(argv=None):
     import argparse

@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from ..config import G, RunConfig
+from ..config import RunConfig
 
 __all__ = ["QUICK", "SLOW", "crosscheck_config", "profile_blocks", "compare_blocks", "crosscheck"]
 
@@ -54,50 +54,41 @@ def profile_blocks(config: RunConfig, blocks: int, threads: int = 1, log=None) -
     settle_ke m g d checked every settle_check, rotate, discard the transient, sample every
     period/samples_per_rotation) and return the window's slice profile per block:
     ``{"x_over_R", "y_over_R" (blocks, bins), "diagnostics", "info", "seconds", ...}``."""
+    from .. import stages
     from ..measure import FreeSurfaceProfile
     from ..protocol import make_engine
 
     log = log or (lambda m: None)
     cfg, pr, ms = config, config["protocol"], config["measure"]
     t0 = time.monotonic()
-    eng = make_engine(cfg, threads)
-    eng.fill(cfg["run"]["seed"])
-    ke_limit = pr["settle_ke"] * cfg.masses()[0] * G * cfg.d
-    settle = 0.0
-    while eng.diagnostics()["kinetic_energy"] / eng.n >= ke_limit and settle < pr["settle_max_time"]:
-        eng.advance(pr["settle_check"])
-        settle += pr["settle_check"]
-    settled_diag = eng.diagnostics()
-    log(f"{cfg['run']['backend']}: settled after {settle:.2f} s ({time.monotonic() - t0:.0f} s wall)")
-    eng.reset_max_overlap()
-    omega = cfg["drum"]["omega"]
-    eng.set_omega(omega)
-    period = cfg.rotation_period()
-    sample_dt = period / pr["samples_per_rotation"]
-    n_transient = round(pr["transient_rotations"] * pr["samples_per_rotation"])
-    n_window = max(1, round(pr["window_rotations"] * pr["samples_per_rotation"]))
-    per_block = n_window // blocks
+    sch = stages.Schedule.of(cfg)
+    per_block = sch.n_window // blocks
     if per_block < 2:
-        raise ValueError(f"{n_window} samples cannot make {blocks} blocks of >= 2")
-    for _ in range(n_transient):
-        eng.advance(sample_dt)
-    ys, x = [], None
-    for _ in range(blocks):
-        prof = FreeSurfaceProfile(cfg.R, cfg.L, bin_width=ms["bin_width_d"] * cfg.d,
-                                  slice_width=ms["slice_width_d"] * cfg.d, periodic=cfg["drum"]["periodic"])
-        for _ in range(per_block):
-            eng.advance(sample_dt)
-            prof.accumulate(eng.positions(), eng.radii())
-        ys.append(prof.y / cfg.R)
-        x = prof.x_over_R
-    d = eng.diagnostics()
-    out = {"x_over_R": np.asarray(x), "y_over_R": np.array(ys), "diagnostics": d, "info": eng.info(),
-           "settle_time": settle, "settled_kinetic_energy": settled_diag["kinetic_energy"],
-           "seconds": time.monotonic() - t0, "n": eng.n, "samples_per_block": per_block,
-           "max_overlap_over_d": d["max_overlap_seen"] / cfg.d}
+        raise ValueError(f"{sch.n_window} samples cannot make {blocks} blocks of >= 2")
+    with make_engine(cfg, threads) as eng:
+        stages.fill(eng, cfg)
+        _, settle = stages.settle(eng, stages.settle_limit(cfg), pr["settle_check"], pr["settle_max_time"])
+        settled_diag = eng.diagnostics()
+        log(f"{cfg['run']['backend']}: settled after {settle:.2f} s ({time.monotonic() - t0:.0f} s wall)")
+        stages.spin(eng, cfg["drum"]["omega"])
+        profiles = [FreeSurfaceProfile(cfg.R, cfg.L, bin_width=ms["bin_width_d"] * cfg.d,
+                                       slice_width=ms["slice_width_d"] * cfg.d, periodic=cfg["drum"]["periodic"])
+                    for _ in range(blocks)]
+
+        def each(chunk):
+            k = chunk - sch.n_transient
+            if k >= 0:
+                profiles[k // per_block].accumulate(eng.positions(), eng.radii())
+
+        stages.rotate(eng, sch.sample_dt, 0, sch.n_transient + blocks * per_block, each)
+        ys = [prof.y / cfg.R for prof in profiles]
+        x = profiles[-1].x_over_R
+        d = eng.diagnostics()
+        out = {"x_over_R": np.asarray(x), "y_over_R": np.array(ys), "diagnostics": d, "info": eng.info(),
+               "settle_time": settle, "settled_kinetic_energy": settled_diag["kinetic_energy"],
+               "seconds": time.monotonic() - t0, "n": eng.n, "samples_per_block": per_block,
+               "max_overlap_over_d": d["max_overlap_seen"] / cfg.d}
     log(f"{cfg['run']['backend']}: done in {out['seconds']:.0f} s")
-    if hasattr(eng, "close"):
-        eng.close()
     return out
 
 
