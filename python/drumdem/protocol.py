@@ -427,7 +427,16 @@ class DrumRun:
         finally:
             for bar in getattr(self, "_bars", ()):  # a stopped run leaves no half-drawn bar
                 bar.close()
-            self._release_folder()
+            engine = self.__dict__.pop("_engine", None)
+            # the engine's process, scene or files go, whatever ended the run; a failing close
+            # is not the run's error and never hides it
+            try:
+                if engine is not None:
+                    engine.close()
+            except Exception:  # noqa: BLE001
+                pass
+            finally:
+                self._release_folder()
 
     def _run(self) -> dict:
         cfg = self.config
@@ -444,6 +453,7 @@ class DrumRun:
                 return json.load(fh)
 
         engine = (self.engine_factory or make_engine)(cfg, self.threads, workdir=self.out)
+        self._engine = engine  # closed by run()
         prof, flow = self.__dict__.pop("_measures", None) or self._measurements()
         measurements = self._measurement_list(prof, flow)
         self._last_good = None        # (phase, simulated time) of the last checkpoint written
