@@ -8,6 +8,12 @@
     outputs   run.json, profile.csv, surface_xz.csv, flow.csv (+ flow_layer.csv),
               snapshots/*.vtu + snapshots.pvd, side_view.png, profile.png
 
+The stages are drumdem.stages' functions over the run's Engine (drumdem.engine), the
+measurements drumdem.measurements' objects (accumulated every sample, checkpointed, then
+written); the outputs are made in four steps: analysis (DrumRun._analyse), the
+measurements' writers, pictures (DrumRun._pictures) and provenance (DrumRun._provenance,
+run.json, written last).
+
 Every stage advances in whole chunks of one sampling interval, so the schedule is a
 function of the config alone. A checkpoint (engine state + protocol state + measurement
 sums) is written atomically between chunks every `output.checkpoint_interval` wall

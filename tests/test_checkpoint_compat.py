@@ -1,0 +1,46 @@
+"""The committed checkpoints of the long runs (results/*/*/checkpoint.npz, format 2) load into
+the run's engine and measurements, and write back the same arrays under the same keys: a run
+in flight resumes through this code unchanged. The committed files are only read (copied to
+a temporary run folder first)."""
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drumdem.config import RunConfig
+from drumdem.protocol import CHECKPOINT, DrumRun, make_engine
+
+ROOT = Path(__file__).resolve().parents[1]
+CHECKPOINTS = sorted((ROOT / "results").glob("*/*/checkpoint.npz"))
+
+
+@pytest.mark.skipif(not CHECKPOINTS, reason="no committed checkpoint")
+@pytest.mark.parametrize("path", CHECKPOINTS, ids=lambda p: p.parent.name[-10:])
+def test_committed_checkpoint_loads_and_saves_back_the_same_arrays(path, tmp_path):
+    cfg = RunConfig(json.loads((path.parent / "config.json").read_text())["config"])
+    folder = tmp_path / "run"
+    folder.mkdir()
+    shutil.copy(path, folder / CHECKPOINT)
+    run = DrumRun(cfg, folder, resume=True, progress=False, threads=1, log=lambda m: None)
+    engine = make_engine(cfg, 1)
+    run._fingerprint = engine.fingerprint()
+    measurements = run._measurement_list(*run._measures)
+    meta = run._load_checkpoint(engine, measurements)
+    with np.load(path, allow_pickle=False) as z:
+        original = {k: z[k] for k in z.files}
+    # engine and measurement state as restored, in the checkpoint's own keys and layout
+    arrays = {f"engine_{k}": v for k, v in engine.state().items()}
+    for m in measurements:
+        m.save(arrays)
+    for k, a in arrays.items():
+        assert k in original, k
+        b = original[k]
+        assert a.shape == b.shape and np.array_equal(np.asarray(a, dtype=b.dtype), b), k
+    assert set(original) - set(arrays) == {"meta"}
+    old_meta = json.loads(bytes(original["meta"]).decode())
+    assert meta["phase"] == old_meta["phase"] and meta["chunk"] == old_meta["chunk"]
+    assert meta["resumed"] == old_meta.get("resumed", 0) + 1
+    assert run._omega == old_meta["omega"]
+    engine.close()
