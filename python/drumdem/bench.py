@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import stages
 from .config import RunConfig
 from .engine import NativeEngine
 
@@ -49,11 +50,7 @@ def _set_stiffness(engine: NativeEngine, stiff: list, s: float, dt: float):
     def scaled(c):
         return E.ContactParams(s * c.kn, math.sqrt(s) * c.gamma_n, c.gamma_t, c.mu, s * c.kt)
 
-    p = engine.sim.params
-    p.grain = [scaled(c) for c in stiff[0]]
-    p.wall = [scaled(c) for c in stiff[1]]
-    p.dt = dt
-    engine.sim.params = p
+    engine.set_contacts([scaled(c) for c in stiff[0]], [scaled(c) for c in stiff[1]], dt)
 
 
 # the preparation below: settle (checks every 0.02 s, at most 400), 1.5 s of rotation at
@@ -97,13 +94,9 @@ def prepared_state(L_over_d: float, n_target=None, log=print, threads=None) -> t
     log(f"bench: preparing a flowing drum, N = {cfg.grain_count()} (once; cached in {CACHE}): "
         f"about {est['seconds'] / 60:.0f} min")
     eng = NativeEngine(soft, threads=threads)
-    eng.fill(soft["run"]["seed"])
-    ke_limit = 1e-4 * soft.masses()[0] * 9.81 * soft.d
-    for _ in range(SETTLE_CHECKS):
-        if eng.diagnostics()["kinetic_energy"] / eng.n < ke_limit:
-            break
-        eng.advance(SETTLE_CHECK)
-    eng.set_omega(0.4)
+    stages.fill(eng, soft)
+    stages.settle(eng, stages.settle_limit(soft, 1e-4), SETTLE_CHECK, math.inf, max_checks=SETTLE_CHECKS)
+    stages.spin(eng, 0.4, reset_overlap=False)
     eng.advance(SPIN_SOFT)  # rotate until the surface reaches the dynamic angle and flows
     # ramp to s = 1 at the s = 1 time step: s_k = 0.01^(1 - k/K)
     ramp_steps, chunks = RAMP_STEPS, 100
@@ -135,9 +128,8 @@ def time_steps(engine, steps: int, warmup: int):
 
 def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: int = 200) -> dict:
     eng = NativeEngine(cfg, threads=threads)
-    p = eng.sim.params
-    p.dt, p.omega = DT, 0.4
-    eng.sim.params = p
+    eng.set_dt(DT)
+    eng.set_omega(0.4)
     eng.restore(state)
     eng.set_omega(0.4)
     sec, d0, d1 = time_steps(eng, steps, warmup)
