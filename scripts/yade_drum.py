@@ -1,5 +1,5 @@
 #!/usr/bin/python3.11
-"""One drumdem run on the stock-YADE backend, for YADE users (SPEC §13, issue 5).
+"""One drumdem run on the stock-YADE backend, for YADE users (SPEC §13).
 
 The drum is built by drumdem's config in stock YADE (``drumdem.backends.yade.YadeEngine``)
 and driven by drumdem's protocol and measurements, so the run folder is the one drumdem

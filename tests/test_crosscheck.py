@@ -1,4 +1,4 @@
-"""Cross-check (issue 5): one small drum, spring–slider law, the same config, protocol and
+"""Cross-check: one small drum, spring–slider law, the same config, protocol and
 measurement code in both backends (native engine, stock YADE 2023.02a): the slice profiles
 agree within their statistical error.
 
@@ -11,7 +11,7 @@ every block. Pass when
   - |t| < 3 in at least 80 % of the bins,
   - the mean surface slopes (straight-line fits of each block's profile) agree within
     3 combined standard errors.
-The quick case runs in the default suite (about a minute of YADE on one core); the brief's
+The quick case runs in the default suite (about a minute of YADE on one core); the reference
 R = 10 d, L = 4 d case over two rotations is marked slow.
 """
 import os

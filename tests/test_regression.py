@@ -1,4 +1,4 @@
-"""Regression on surface profiles (issue 3): a fresh run of the tiny case, with a seed the
+"""Regression on surface profiles: a fresh run of the tiny case, with a seed the
 reference did not use, agrees statistically with the committed reference profile.
 
 The reference (tests/data/regression/, made by scripts/make_regression_refs.py) is the mean

@@ -1,4 +1,4 @@
-"""One drum run end to end (issue 3): bad configs stop with exit 2 and one line naming the
+"""One drum run end to end: bad configs stop with exit 2 and one line naming the
 key, the value and the rule; a run writes every output; a run killed with SIGKILL and
 resumed gives the same result, bit for bit, as one never interrupted."""
 import json

@@ -1,4 +1,4 @@
-"""The YADE-user scripts (issue 5 item 4): scripts/yade_drum.py under ``yade -n -x`` and under
+"""The YADE-user scripts: scripts/yade_drum.py under ``yade -n -x`` and under
 ``/usr/bin/python3.11`` writes the run folder ``./drumdem run --backend yade`` writes; the
 yade-batch tables give the run folders of ``./drumdem study ... --set run.backend=yade``;
 scripts/yade_batch_check.py fails loudly when a job fails although yade-batch exits 0; and

@@ -13,7 +13,7 @@ Each measurement runs in its own process (``/usr/bin/python3 -m drumdem.backends
 count at import, and the bench process stays free of YADE. Nothing listens (headless
 import, SPEC §13).
 
-Default steps: the lead's ``./drumdem bench --backend both`` passes min(steps, 500); YADE at
+Default steps: ``./drumdem bench --backend both`` passes min(steps, 500); YADE at
 ~1e6 particle-steps/s takes ~5 s for 500 steps of the 9.5k-grain case.
 
 Command line (until ``./drumdem bench --backend both`` is at hand, and for the README)::

@@ -1,4 +1,4 @@
-"""Cross-check of the two backends on one small drum (issue 5): the same RunConfig, the
+"""Cross-check of the two backends on one small drum: the same RunConfig, the
 spring–slider law, the same protocol (SPEC §6) and the same measurement code
 (:class:`drumdem.measure.FreeSurfaceProfile`), native engine vs stock YADE.
 
@@ -35,7 +35,7 @@ QUICK = {"run": {"name": "crosscheck-quick", "seed": 1},
          "time": {"stiffness": 0.01, "dt_divisor": 25},
          "contact": {"tangential": "spring_slider"},
          "protocol": {"transient_rotations": 0.3, "window_rotations": 1.0, "samples_per_rotation": 80}}
-# The slow case (pytest -m slow): the brief's R = 10 d, L = 4 d drum, 952 grains.
+# The slow case (pytest -m slow): the reference R = 10 d, L = 4 d drum, 952 grains.
 SLOW = {"run": {"name": "crosscheck-slow", "seed": 1},
         "drum": {"R_over_d": 10, "L_over_d": 4, "omega": 0.8},
         "time": {"stiffness": 0.01},
