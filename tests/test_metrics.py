@@ -10,8 +10,8 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.join(REPO, "python"))
 
 from drumdem.metrics import (collapse, collapse_separation, collapse_spread, measured_shear,  # noqa: E402
-                             line_slope, model_s_index, predicted_s_index, s_index)
-from drumdem.model import LambdaModel  # noqa: E402
+                             line_slope, model_s_index, s_index)
+from drumdem.model import LambdaModel, predicted_s_index  # noqa: E402
 
 BINS = np.arange(-0.975, 1.0, 0.05)
 

@@ -29,7 +29,8 @@ from .errors import InputError
 from .metrics import model_s_index, s_index
 from .model import LambdaModel
 
-__all__ = ["ProfileData", "FitResult", "read_profile_csv", "fit_profile", "PROFILE_COLUMNS"]
+__all__ = ["ProfileData", "FitResult", "read_profile_csv", "fit_profile", "least_squares_fit", "JointFit",
+           "joint_fit", "PROFILE_COLUMNS"]
 
 PROFILE_COLUMNS = ("x_over_R", "y_over_R", "y_std_over_R", "n_samples")
 
@@ -182,6 +183,28 @@ def _initial_guess(x, y, lam, a, mu_w_fixed):
     return float(mu_i), beta
 
 
+def least_squares_fit(residuals, p0, lower, upper, n_points, n_params, *, unit_weights, scale_errors="auto"):
+    """The least-squares core of every profile fit (:func:`fit_profile`, :func:`joint_fit`):
+    trust-region reflective least squares of the weighted residuals within the bounds, χ², dof,
+    χ²/dof and the parameter covariance ``(JᵀJ)⁻¹``, multiplied by χ²/dof when
+    ``scale_errors`` is True, or "auto" and the weights are unit ones or χ²/dof > 1.
+    Returns (scipy result, chi2, dof, reduced_chi2, covariance, scaled)."""
+    res = least_squares(residuals, p0, jac="3-point", bounds=(lower, upper), method="trf",
+                        x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+    chi2 = float(np.sum(res.fun**2))
+    dof = int(n_points - n_params)
+    red = chi2 / dof
+    J = res.jac
+    cov = np.linalg.pinv(J.T @ J)
+    if scale_errors == "auto":
+        scaled = unit_weights or red > 1.0
+    else:
+        scaled = bool(scale_errors)
+    if scaled:
+        cov = cov * red
+    return res, chi2, dof, red, cov, scaled
+
+
 def fit_profile(x, y, sigma=None, *, lam, a=1.0, mu_w=None, fit_a=False, offset=False,
                 x_max=0.9, scale_errors="auto", guess=None, mu_i=None):
     """Fit Eq. 7 to a measured surface by least squares (scipy.optimize.least_squares).
@@ -264,19 +287,9 @@ def fit_profile(x, y, sigma=None, *, lam, a=1.0, mu_w=None, fit_a=False, offset=
         model, y0 = build(p)
         return (model(x, 0.0, y0, follow_wall=True) - y) / sig
 
-    res = least_squares(residuals, p0, jac="3-point", bounds=(lower, upper), method="trf",
-                        x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    chi2 = float(np.sum(res.fun**2))
-    dof = int(x.size - len(names))
-    red = chi2 / dof
-    J = res.jac
-    cov = np.linalg.pinv(J.T @ J)
-    if scale_errors == "auto":
-        scaled = sigma is None or red > 1.0
-    else:
-        scaled = bool(scale_errors)
-    if scaled:
-        cov = cov * red
+    res, chi2, dof, red, cov, scaled = least_squares_fit(residuals, p0, lower, upper, x.size, len(names),
+                                                         unit_weights=sigma is None,
+                                                         scale_errors=scale_errors)
     values = dict(zip(names, map(float, res.x)))
     errors = {n: float(math.sqrt(max(cov[i, i], 0.0))) for i, n in enumerate(names)}
     model, y0 = build(res.x)
@@ -305,3 +318,154 @@ def fit_profile(x, y, sigma=None, *, lam, a=1.0, mu_w=None, fit_a=False, offset=
                      x_max=float(x_max), errors_scaled=scaled, success=bool(res.success),
                      message=str(res.message), model=model, y0=float(y0),
                      s_index_data=s_data, s_index_model=s_model)
+
+
+# the joint fit of μ_i, μ_w over runs at their own Λ (a study)
+
+@dataclass
+class JointFit:
+    """Eq. 7 fitted to several profiles at once: one μ_i for all, one μ_w per group of runs
+    (by default all runs share it; runs of group None have μ_w = 0, e.g. frictionless end
+    plates), one start height ỹ0 per run (each bed has its own fill). Errors 1σ from the
+    weighted Jacobian, scaled by χ²/dof as in :func:`drumdem.fit.fit_profile`."""
+
+    mu_i: float
+    mu_i_error: float
+    mu_w: dict
+    mu_w_error: dict
+    y0: list
+    y0_error: list
+    lams: list
+    groups: list
+    a: float
+    chi2: float
+    dof: int
+    reduced_chi2: float
+    errors_scaled: bool
+    n_points: int
+    x_max: float
+    success: bool
+    message: str
+    covariance: np.ndarray = field(repr=False)
+    names: list = field(default_factory=list)
+
+    def mu_w_of(self, k) -> float:
+        return self.mu_w.get(self.groups[k], 0.0) if self.groups[k] is not None else 0.0
+
+    def model(self, k):
+        """The fitted LambdaModel of run k (its own Λ); start point (0, y0[k])."""
+        return LambdaModel(self.mu_i, self.mu_w_of(k), self.lams[k], self.a)
+
+    @property
+    def single_mu_w(self):
+        """μ_w (and its error) when exactly one group has a fitted μ_w, else (None, None)."""
+        if len(self.mu_w) == 1:
+            (g, v), = self.mu_w.items()
+            return v, self.mu_w_error[g]
+        return None, None
+
+    def as_dict(self):
+        def num(v):
+            return None if v is None or not math.isfinite(v) else float(v)
+        return {"mu_i": num(self.mu_i), "mu_i_error": num(self.mu_i_error),
+                "mu_w": {str(g): num(v) for g, v in self.mu_w.items()},
+                "mu_w_error": {str(g): num(v) for g, v in self.mu_w_error.items()},
+                "y0": [num(v) for v in self.y0], "y0_error": [num(v) for v in self.y0_error],
+                "lambda": [num(v) for v in self.lams], "groups": [None if g is None else str(g) for g in self.groups],
+                "a": self.a, "chi2": num(self.chi2), "dof": self.dof, "reduced_chi2": num(self.reduced_chi2),
+                "errors_scaled": self.errors_scaled, "n_points": self.n_points, "x_max": self.x_max,
+                "success": self.success, "message": self.message}
+
+
+def joint_fit(profiles, lams, sigmas=None, *, groups=None, a=1.0, x_max=0.9, offset=True,
+              scale_errors="auto") -> JointFit:
+    """Fit Eq. 7 to several measured profiles, each at its own Λ, sharing μ_i and μ_w.
+
+    profiles: list of (x, y) pairs in reduced units or objects with .x, .y (and .sigma, used
+    when ``sigmas`` is None); lams: Λ of each run (≥ 0); sigmas: per-profile σ of y/R arrays
+    or None (unit weights); groups: per run, the label of its μ_w (None: μ_w = 0 for that
+    run); default: one shared μ_w. A group is fitted only if one of its runs has Λ > 0.
+    offset: fit each run's start height ỹ0 (else 0). x_max: use |x̃| ≤ x_max.
+    """
+    K = len(profiles)
+    if K == 0:
+        raise InputError("joint fit", 0, "needs at least one profile")
+    lams = [float(v) for v in lams]
+    if len(lams) != K:
+        raise InputError("joint fit", f"{len(lams)} Λ values", f"need one per profile ({K})")
+    if any(not math.isfinite(v) or v < 0 for v in lams):
+        raise InputError("joint fit", lams, "Λ must be finite and >= 0")
+    groups = [0] * K if groups is None else list(groups)
+    if len(groups) != K:
+        raise InputError("joint fit", f"{len(groups)} groups", f"need one per profile ({K})")
+    data = []
+    for k, prof in enumerate(profiles):
+        if hasattr(prof, "x"):
+            x, y = np.asarray(prof.x, float), np.asarray(prof.y, float)
+            s = sigmas[k] if sigmas is not None else getattr(prof, "sigma", None)
+        else:
+            x, y = (np.asarray(v, float) for v in prof)
+            s = sigmas[k] if sigmas is not None else None
+        s = np.ones_like(x) if s is None else np.asarray(s, float).copy()
+        if not (x.shape == y.shape == s.shape):
+            raise InputError("joint fit", f"profile {k}", "x, y and σ differ in length")
+        good = np.isfinite(s) & (s > 0)
+        s[~good] = np.median(s[good]) if good.any() else 1.0
+        keep = np.isfinite(x) & np.isfinite(y) & (np.abs(x) <= x_max)
+        data.append((x[keep], y[keep], s[keep]))
+    fitted_groups = list(dict.fromkeys(g for g, lam in zip(groups, lams) if g is not None and lam > 0))
+    names = ["mu_i"] + [f"mu_w[{g}]" for g in fitted_groups] + ([f"y0[{k}]" for k in range(K)] if offset else [])
+    n_points = sum(d[0].size for d in data)
+    if n_points <= len(names):
+        raise InputError("joint fit", f"{n_points} bins", f"need more than {len(names)} bins with |x| <= {x_max}")
+
+    # start: per-run fits, median over runs
+    mu_i0, mu_w0, y00 = [], {g: [] for g in fitted_groups}, []
+    for k, (x, y, s) in enumerate(data):
+        try:
+            g = groups[k]
+            if lams[k] > 0 and g is not None:
+                fr = fit_profile(x, y, s, lam=lams[k], a=a, offset=offset, x_max=x_max)
+                mu_w0[g].append(fr.values["mu_w"])
+            else:
+                fr = fit_profile(x, y, s, lam=lams[k], a=a, mu_w=0.0, offset=offset, x_max=x_max)
+            mu_i0.append(fr.values["mu_i"])
+            y00.append(fr.y0)
+        except Exception:  # noqa: BLE001 - a start value only
+            y00.append(0.0)
+    p0 = [float(np.median(mu_i0)) if mu_i0 else 0.5]
+    p0 += [float(np.median(mu_w0[g])) if mu_w0[g] else 1.0 for g in fitted_groups]
+    if offset:
+        p0 += [float(np.clip(v, -0.9, 0.9)) for v in y00]
+    p0 = np.array(p0)
+    lower = np.array([-np.inf] * (1 + len(fitted_groups)) + [-0.95] * (K if offset else 0))
+    upper = np.array([np.inf] * (1 + len(fitted_groups)) + [0.95] * (K if offset else 0))
+    gidx = {g: 1 + i for i, g in enumerate(fitted_groups)}
+
+    def unpack(p):
+        mu_i = p[0]
+        y0 = p[1 + len(fitted_groups):] if offset else np.zeros(K)
+        mws = [p[gidx[g]] if g in gidx else 0.0 for g in groups]
+        return mu_i, mws, y0
+
+    def residuals(p):
+        mu_i, mws, y0 = unpack(p)
+        out = []
+        for k, (x, y, s) in enumerate(data):
+            m = LambdaModel(mu_i, mws[k], lams[k], a)
+            out.append((m(x, 0.0, y0[k], follow_wall=True) - y) / s)
+        return np.concatenate(out)
+
+    unit = sigmas is None and all(getattr(p, "sigma", None) is None for p in profiles)
+    res, chi2, dof, red, cov, scaled = least_squares_fit(residuals, p0, lower, upper, n_points, len(names),
+                                                         unit_weights=unit, scale_errors=scale_errors)
+    err = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    mu_i, _, y0 = unpack(res.x)
+    return JointFit(mu_i=float(mu_i), mu_i_error=float(err[0]),
+                    mu_w={g: float(res.x[gidx[g]]) for g in fitted_groups},
+                    mu_w_error={g: float(err[gidx[g]]) for g in fitted_groups},
+                    y0=[float(v) for v in y0],
+                    y0_error=[float(v) for v in err[1 + len(fitted_groups):]] if offset else [0.0] * K,
+                    lams=lams, groups=groups, a=float(a), chi2=chi2, dof=dof, reduced_chi2=red,
+                    errors_scaled=scaled, n_points=int(n_points), x_max=float(x_max),
+                    success=bool(res.success), message=str(res.message), covariance=cov, names=names)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SIndex", "line_slope", "s_index", "shape_metrics", "SHAPE_KEYS", "block_mean", "steady_state", "model_s_index", "predicted_s_index",
+__all__ = ["SIndex", "line_slope", "s_index", "shape_metrics", "SHAPE_KEYS", "block_mean", "steady_state", "model_s_index",
            "collapse_spread", "collapse_separation", "collapse", "pairwise_rms", "MeasuredShear", "measured_shear"]
 
 CENTER = 0.25       # |x̃| ≤ CENTER: the window of s_c
@@ -258,12 +258,6 @@ def model_s_index(model, x0=0.0, y0=0.0, *, center=CENTER, edge=EDGE, n_nodes=48
     sc, _ = _weighted_slope(xc, yc, wc)
     se, _ = _weighted_slope(xe, ye, we)
     return sc / se - 1.0
-
-
-def predicted_s_index(mu_i, mu_w, lam, a=1.0, x0=0.0, y0=0.0, **windows):
-    """Model S index for μ_i, μ_w, Λ (and a) of Eq. 7, surface through (x0, y0) [R]."""
-    from .model import LambdaModel
-    return model_s_index(LambdaModel(mu_i, mu_w, lam, a), x0, y0, **windows)
 
 
 def _common_grid(profiles, x_max, n_grid):

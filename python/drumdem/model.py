@@ -17,8 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _drumdem
+from .metrics import model_s_index
 
-__all__ = ["LambdaModel", "SurfaceProfile", "lambda_number", "froude", "flat_filling_fraction"]
+__all__ = ["LambdaModel", "SurfaceProfile", "lambda_number", "froude", "flat_filling_fraction",
+           "predicted_s_index"]
 
 
 def lambda_number(d, omega, g, R, L):
@@ -141,7 +143,6 @@ class LambdaModel:
 
     def s_index(self, x0=0.0, y0=0.0, **windows):
         """The model's S index (docs/physics.md, shape metrics), see :func:`drumdem.metrics.model_s_index`."""
-        from .metrics import model_s_index
         return model_s_index(self, x0=x0, y0=y0, **windows)
 
 
@@ -155,3 +156,9 @@ def flat_filling_fraction(mu_i, y0):
     p = y0 / math.sqrt(1.0 + mu_i * mu_i)
     p = min(1.0, max(-1.0, p))
     return (math.pi - (math.acos(p) - p * math.sqrt(1.0 - p * p))) / math.pi
+
+
+def predicted_s_index(mu_i, mu_w, lam, a=1.0, x0=0.0, y0=0.0, **windows):
+    """Model S index for μ_i, μ_w, Λ (and a) of Eq. 7, surface through (x0, y0) [R]
+    (:func:`drumdem.metrics.model_s_index` of the :class:`LambdaModel`)."""
+    return model_s_index(LambdaModel(mu_i, mu_w, lam, a), x0, y0, **windows)

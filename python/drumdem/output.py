@@ -13,16 +13,15 @@ no comments).
 from __future__ import annotations
 
 import base64
-import contextlib
 import io
 import math
 import os
-import tempfile
 import xml.sax.saxutils as _sax
 
 import numpy as np
 
-from .errors import WriteError, os_cause
+from .fileio import atomic_open, current_umask
+from .fileio import fmt_number as _num
 
 __all__ = ["atomic_open", "PROFILE_CSV_COLUMNS", "SURFACE_XZ_CSV_COLUMNS", "FLOW_CSV_COLUMNS",
            "LAYER_CSV_COLUMNS", "write_profile_csv", "write_surface_xz_csv", "write_flow_csv",
@@ -39,72 +38,6 @@ LAYER_CSV_COLUMNS = ("x_over_R", "y_surf_over_R", "phi", "tan_phi", "h", "h_over
 
 
 # --------------------------------------------------------------------------------------------
-def current_umask() -> int:
-    """The process umask, read without changing it (Linux: /proc/self/status); elsewhere
-    by setting and restoring it."""
-    try:
-        with open("/proc/self/status", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    old = os.umask(0o022)
-    os.umask(old)
-    return old
-
-
-@contextlib.contextmanager
-def atomic_open(path, mode="w", **kwargs):
-    """Open a temporary file next to ``path`` for writing; on a clean exit flush, fsync and
-    ``os.replace`` it onto ``path``; on an exception delete it. mode 'w' (text, UTF-8,
-    newline='\\n' unless given) or 'wb'."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    try:
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
-                                   suffix=".tmp")
-    except OSError as err:
-        raise WriteError(path, err, kept=os.path.exists(path)) from err
-    try:
-        # mkstemp creates 0600; a result file gets the mode open() would give it (0644
-        # under umask 022), like any other file the user makes
-        os.fchmod(fd, 0o666 & ~current_umask())
-        if "b" in mode:
-            f = os.fdopen(fd, mode)
-        else:
-            kwargs.setdefault("encoding", "utf-8")
-            kwargs.setdefault("newline", "\n")
-            f = os.fdopen(fd, mode, **kwargs)
-        with f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as err:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        # a failed write (a full disk: ENOSPC, also when zipfile or a codec reports it as
-        # 'seek of closed file'): one error naming the path and the cause (WriteError)
-        cause = os_cause(err)
-        if cause is not None:
-            raise WriteError(path, cause, kept=os.path.exists(path)) from err
-        raise
-    with contextlib.suppress(OSError):  # make the rename itself durable (POSIX)
-        dfd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-
-
-def _num(v):
-    v = float(v)
-    if math.isnan(v):
-        return "nan"
-    return format(v, ".10g")
-
-
 def _write_rows(path, columns, rows):
     with atomic_open(path) as f:
         f.write(",".join(columns) + "\n")

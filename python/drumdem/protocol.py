@@ -35,7 +35,8 @@ from . import __version__
 from .config import G, RunConfig, check_threads
 from .errors import InputError, RunError, WriteError, os_cause
 from .measure import frame_metrics
-from .output import atomic_open
+from .fileio import jsonable as _jsonable
+from .fileio import write_json
 
 PHASES = ("fill", "settle", "spin", "window", "done")
 CHECKPOINT = "checkpoint.npz"
@@ -136,20 +137,7 @@ def machine_info() -> dict:
 # ----------------------------------------------------------------------------------------
 # atomic files
 
-def _atomic_json(path, obj):
-    with atomic_open(path) as fh:
-        json.dump(obj, fh, indent=2, default=_jsonable)
-        fh.write("\n")
-
-
-def _jsonable(v):
-    if isinstance(v, (np.floating, np.integer)):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, Path):
-        return str(v)
-    raise TypeError(f"not JSON serialisable: {type(v)}")
+_atomic_json = write_json
 
 
 def _flatten(prefix, obj, out):
