@@ -1,0 +1,115 @@
+"""A study's summary and figures from run folders made here (no run): every number of the
+summary is there whether or not the figures are drawn, and the side views are drawn from the
+runs' data (flow.csv, profile.csv) on one shared colour scale, not from their pictures."""
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from drumdem.fit import ProfileData
+from drumdem.model import LambdaModel
+from drumdem.study import Study, summarize
+from drumdem.study.figures import side_view_fields, side_views_figure
+
+TABLES = {"drum": {"R_over_d": 8, "L_over_d": 3}, "time": {"stiffness": 0.01}}
+
+
+def _write_profile(folder, lam, mu_w=0.3, mu_i=0.5, noise=0.0, seed=0):
+    x = np.linspace(-0.95, 0.95, 39)
+    y = LambdaModel(mu_i, mu_w, lam)(x, 0.0, 0.0, follow_wall=True)
+    y = y + noise * np.random.default_rng(seed).standard_normal(x.size)
+    with open(folder / "profile.csv", "w") as f:
+        f.write("x_over_R,y_over_R,y_std_over_R,n_samples,side_y_over_R,side_y_std_over_R,side_n_samples\n")
+        for xi, yi in zip(x, y):
+            f.write(f"{xi:.10g},{yi:.10g},0.01,40,{yi:.10g},0.01,40\n")
+    return x, y
+
+
+def _write_flow(folder, top_speed):
+    with open(folder / "flow.csv", "w") as f:
+        f.write("x_over_R,y_over_R,vx,vy,vx_std,vy_std,count,solid_fraction\n")
+        cells = np.linspace(-0.9, 0.9, 10)
+        for yc in cells:
+            for xc in cells:
+                inside = xc * xc + yc * yc < 1 and yc < 0.5 * xc
+                v = top_speed * (0.5 + 0.5 * xc) if inside else float("nan")
+                f.write(f"{xc:.10g},{yc:.10g},{v},0,0,0,{5 if inside else 0},0.5\n")
+
+
+def _fake_study(tmp_path, omegas=(0.4, 0.4, 0.8)):
+    """A study of three points (two at equal Λ: a collapse group) whose run folders hold a
+    run.json, profile.csv and flow.csv written here, as a finished run leaves them."""
+    study = Study({"study": {"name": "fake", "zip": {"drum.omega": list(omegas), "run.seed": [1, 2, 3]},
+                             "figures": ["side_views", "fig5_collapse", "s_vs_lambda", "stiffness"]},
+                   **TABLES})
+    root = tmp_path / "fake"
+    for k, p in enumerate(study.points):
+        folder = root / p.folder_name
+        folder.mkdir(parents=True)
+        lam = p.config.lam()
+        _write_profile(folder, lam, noise=0.002, seed=k)
+        _write_flow(folder, top_speed=0.1 * (k + 1))
+        (folder / "side_view.png").write_bytes(b"not a picture: the side views must not read it")
+        rec = {"derived": {"config_hash": p.hash, "Lambda": lam},
+               "results": {"s_index": {"value": 0.1 * k, "error": 0.01}}}
+        (folder / "run.json").write_text(json.dumps(rec))
+    return study, root
+
+
+def _without_files(obj):
+    if isinstance(obj, dict):
+        return {k: _without_files(v) for k, v in obj.items() if k != "file"}
+    if isinstance(obj, list):
+        return [_without_files(v) for v in obj]
+    return obj
+
+
+def test_summary_numbers_do_not_depend_on_the_figures(tmp_path):
+    study, root = _fake_study(tmp_path)
+    quiet = lambda *_: None  # noqa: E731
+    bare = summarize(study, root, log=quiet, figures=False)
+    assert not any(root.glob("*.png"))
+    assert bare["complete"] == 3
+    # the collapse and stiffness numbers exist without any figure
+    assert bare["collapse"][0]["points"] == [0, 1] and bare["collapse"][0]["spread"] >= 0
+    assert {r["other"] for r in bare["stiffness"]} == {1, 2}
+    assert bare["figures"]["s_vs_lambda"]["model_curves"]
+    bare_csv = (root / "summary.csv").read_bytes()
+    full = summarize(study, root, log=quiet)
+    for name in ("side_views", "fig5_collapse", "s_vs_lambda", "stiffness"):
+        assert (root / full["figures"][name]["file"]).is_file(), name
+    assert _without_files(full["figures"]) == _without_files(bare["figures"])
+    for key in ("collapse", "stiffness", "joint_fit", "runs"):
+        assert full[key] == bare[key], key
+    assert (root / "summary.csv").read_bytes() == bare_csv
+
+
+def test_side_views_are_drawn_from_the_runs_data_on_one_colour_scale(tmp_path):
+    import matplotlib.collections as mcoll
+    import matplotlib.image as mimage
+
+    study, root = _fake_study(tmp_path)
+    runs = []
+    for p in study.points:
+        folder = root / p.folder_name
+        raw = np.loadtxt(folder / "profile.csv", delimiter=",", skiprows=1)
+        runs.append(SimpleNamespace(point=p, folder=folder, label=p.label, lam=p.config.lam(),
+                                    profile=ProfileData(raw[:, 0], raw[:, 1], raw[:, 2], raw[:, 3])))
+    ctx = SimpleNamespace(study=study, root=root, runs=runs, jf=None, rows=[{"status": "done"}] * 3)
+    fields, (vmin, vmax) = side_view_fields(runs)
+    assert set(fields) == {0, 1, 2}
+    tops = [np.nanpercentile(f[2], 99) for f in fields.values()]
+    assert vmin == 0.0 and vmax == pytest.approx(max(tops)) and max(tops) > 2 * min(tops)
+
+    fig, norm = side_views_figure(ctx)
+    panels = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+    meshes = [c for ax in panels for c in ax.collections if isinstance(c, mcoll.QuadMesh)]
+    assert len(meshes) == 3                               # one speed field per run, from flow.csv
+    assert all(m.norm is norm for m in meshes)            # one colour scale for every panel
+    assert (norm.vmin, norm.vmax) == (vmin, vmax)
+    for m, f in zip(meshes, fields.values()):
+        assert np.allclose(np.ma.filled(m.get_array(), np.nan).ravel(), f[2].ravel(), equal_nan=True)
+    assert not any(isinstance(a, mimage.AxesImage) for ax in fig.axes for a in ax.get_images())
+    colour_bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
+    assert len(colour_bars) == 1
