@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import time
 from pathlib import Path
 
 import numpy as np
 
 from .config import RunConfig
+from .physics import G, scale_gamma_n, scale_kn
 from .engine import NativeEngine
 
 CACHE = Path(__file__).resolve().parents[2] / "build" / "bench-cache"
@@ -47,7 +47,7 @@ def _set_stiffness(engine: NativeEngine, stiff: list, s: float, dt: float):
     from . import _drumdem as E
 
     def scaled(c):
-        return E.ContactParams(s * c.kn, math.sqrt(s) * c.gamma_n, c.gamma_t, c.mu, s * c.kt)
+        return E.ContactParams(scale_kn(s, c.kn), scale_gamma_n(s, c.gamma_n), c.gamma_t, c.mu, scale_kn(s, c.kt))
 
     p = engine.sim.params
     p.grain = [scaled(c) for c in stiff[0]]
@@ -98,7 +98,7 @@ def prepared_state(L_over_d: float, n_target=None, log=print, threads=None) -> t
         f"about {est['seconds'] / 60:.0f} min")
     eng = NativeEngine(soft, threads=threads)
     eng.fill(soft["run"]["seed"])
-    ke_limit = 1e-4 * soft.masses()[0] * 9.81 * soft.d
+    ke_limit = 1e-4 * soft.masses()[0] * G * soft.d
     for _ in range(SETTLE_CHECKS):
         if eng.diagnostics()["kinetic_energy"] / eng.n < ke_limit:
             break

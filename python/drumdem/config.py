@@ -19,9 +19,9 @@ import tomllib
 from dataclasses import dataclass
 from typing import Any
 
+from . import physics
 from .errors import InputError
-
-G = 9.81  # m/s², gravity along −y (docs/physics.md, frame)
+from .physics import G  # noqa: F401 (gravity: drumdem.config.G for every module that reads it)
 # Particle-steps per second of the native engine on two cores of the reference machine in a
 # flowing drum (./drumdem bench; the rotating phase of the R = 40 d runs logs the same
 # order): the rate that turns a config's cost into hours.
@@ -92,9 +92,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
                          "engine: our C++ engine, stock YADE (README, Stock YADE) or Debian's LAMMPS (README, LAMMPS)"),
     },
     "grains": {
-        "d": Field(0.008, float, "must be in [1e-6, 1] m", _within(1e-6, 1.0),
+        "d": Field(physics.D, float, "must be in [1e-6, 1] m", _within(1e-6, 1.0),
                    "reference (large) grain diameter d [m]"),
-        "small_ratio": Field(0.8, float, "must be in [0.1, 1]", _within(0.1, 1.0),
+        "small_ratio": Field(physics.SMALL_RATIO, float, "must be in [0.1, 1]", _within(0.1, 1.0),
                              "small/large diameter ratio"),
         "small_fraction": Field(0.5, float, "must be in [0, 1]", lambda v: 0 <= v <= 1,
                                 "number fraction of small grains"),
@@ -375,13 +375,13 @@ class RunConfig:
     @property
     def density(self):
         """ρ_s = m_d / (π/6 d³) (docs/physics.md, grains): 596.83 kg/m³ for the paper's 0.16 g grains."""
-        return self["grains"]["mass_large"] / (math.pi / 6 * self.d**3)
+        return physics.density_of(self["grains"]["mass_large"], self.d)
 
     def diameters(self):
         return self.d, self["grains"]["small_ratio"] * self.d
 
     def masses(self):
-        return tuple(self.density * math.pi / 6 * D**3 for D in self.diameters())
+        return tuple(physics.sphere_mass(self.density, D) for D in self.diameters())
 
     def contact(self, which: str) -> dict:
         """Constants of a pair kind (dd/ds/ss) or a wall (cylinder/plates), stiffness-scaled
@@ -393,18 +393,16 @@ class RunConfig:
         base.update(self[sec][which])
         s = self["time"]["stiffness"]
         return {
-            "kn": s * base["kn"],
-            "gamma_n": math.sqrt(s) * base["gamma_n"],
+            "kn": physics.scale_kn(s, base["kn"]),
+            "gamma_n": physics.scale_gamma_n(s, base["gamma_n"]),
             "gamma_t": base["gamma_t"],
             "mu": base["mu"],
-            "kt": base["kt_ratio"] * s * base["kn"],
+            "kt": physics.scale_kt(s, base["kt_ratio"], base["kn"]),
         }
 
     def pair_masses(self):
         """m_eff per pair kind and per wall kind (a wall has infinite mass)."""
-        mL, mS = self.masses()
-        return {"dd": mL / 2, "ds": mL * mS / (mL + mS), "ss": mS / 2,
-                "dwall": mL, "swall": mS}
+        return physics.pair_masses(*self.masses())
 
     def grain_count(self) -> int:
         """N = round(f φ_b π R² L / v̄) (docs/physics.md, protocol)."""
@@ -482,10 +480,10 @@ class RunConfig:
         """Λ = (dΩ²/g)^(1/4) R/L (paper Eq. 7); 0 for the periodic drum (L → ∞)."""
         if self["drum"]["periodic"]:
             return 0.0
-        return (self.d * self["drum"]["omega"] ** 2 / G) ** 0.25 * self.R / self.L
+        return physics.lambda_number(self.d, self["drum"]["omega"], G, self.R, self.L)
 
     def froude(self):
-        return self.R * self["drum"]["omega"] ** 2 / G
+        return physics.froude(self.R, self["drum"]["omega"], G)
 
     def rotation_period(self):
         om = self["drum"]["omega"]
@@ -703,11 +701,7 @@ class RunConfig:
 
 
 def _tc_en(c, m):
-    zeta = c["gamma_n"] / (2 * math.sqrt(c["kn"] * m))
-    if zeta >= 1:
-        return {"m_eff": m, "zeta": zeta, "t_c": math.inf, "e_n": 0.0}
-    tc = math.pi / math.sqrt(c["kn"] / m * (1 - zeta**2))
-    return {"m_eff": m, "zeta": zeta, "t_c": tc, "e_n": math.exp(-math.pi * zeta / math.sqrt(1 - zeta**2))}
+    return physics.contact_time_restitution(c["kn"], c["gamma_n"], m)
 
 
 def _cp(c):

@@ -43,14 +43,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from . import _drumdem
+from . import _drumdem, physics
 from .errors import InputError
 from .model import SurfaceProfile
 
 __all__ = ["InertialModel", "InertialGroups", "inertial_groups", "groups_for_config",
            "InertialFitResult", "fit_inertial_profile", "HALF", "BIN_CENTRES"]
 
-G = 9.81
+G = physics.G
 HALF = 0.5
 # The DEM's surface bins (docs/physics.md, measurements: Δx = d at R = 20 d): where a model profile is sampled to
 # be compared with a measured one bin for bin (metrics.shape_metrics).
@@ -125,9 +125,8 @@ def groups_for_config(cfg, a=1.0, omega_ratio=1.0):
     """:class:`InertialGroups` of a :class:`drumdem.config.RunConfig` (its R, L, d, Ω, g = 9.81;
     Λ = cfg.lam(), 0 for the periodic drum). a: shear-rate constant (the paper's 1, or the
     measured surface shear rate over sqrt(g/d)); omega_ratio: measured bed rotation / Ω."""
-    from .config import G as g_cfg
     return inertial_groups(lam=cfg.lam(), froude=cfg.froude(), d_over_R=cfg.d / cfg.R, a=a,
-                           omega_ratio=omega_ratio, R=cfg.R, g=g_cfg)
+                           omega_ratio=omega_ratio, R=cfg.R, g=G)
 
 
 class InertialModel:

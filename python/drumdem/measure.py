@@ -29,13 +29,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _drumdem
+from . import _drumdem, physics
 
 __all__ = ["D", "FreeSurfaceProfile", "FlowField", "FlowingLayer", "Eq1Fit", "FillFraction",
            "local_slope", "flowing_layer", "eq1_pairs", "fit_eq1", "measured_fill_fraction",
            "bed_rotation_rate", "bed_rotation_rate_field", "frame_metrics"]
 
-D = 0.008  # reference grain diameter d [m] (docs/physics.md): the default bin, slice and cell size
+D = physics.D  # reference grain diameter d [m] (docs/physics.md): the default bin, slice and cell size
 
 
 def _frame(positions, radii, velocities=None):

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .physics import G
+
 __all__ = ["SIndex", "line_slope", "s_index", "shape_metrics", "SHAPE_KEYS", "block_mean", "steady_state", "model_s_index",
            "collapse_spread", "collapse_separation", "collapse", "pairwise_rms", "MeasuredShear", "measured_shear"]
 
@@ -351,7 +353,7 @@ class MeasuredShear:
     lambda_a: float
 
 
-def measured_shear(x_over_R, h, shear_rate, *, d, lam, g=9.81, x_max=SHEAR_X_MAX) -> MeasuredShear:
+def measured_shear(x_over_R, h, shear_rate, *, d, lam, g=G, x_max=SHEAR_X_MAX) -> MeasuredShear:
     """:class:`MeasuredShear` from flowing-layer columns (flow_layer.csv: x/R, h [m], γ̇ [1/s])."""
     x, hh, gd = (np.asarray(v, float) for v in (x_over_R, h, shear_rate))
     ok = (np.abs(x) <= x_max) & np.isfinite(hh) & np.isfinite(gd) & (gd > 0)

@@ -18,26 +18,10 @@ import numpy as np
 
 from . import _drumdem
 from .metrics import model_s_index
+from .physics import froude, lambda_number  # noqa: F401 (Λ and Fr, re-exported)
 
 __all__ = ["LambdaModel", "SurfaceProfile", "lambda_number", "froude", "flat_filling_fraction",
            "predicted_s_index"]
-
-
-def lambda_number(d, omega, g, R, L):
-    """Λ = (d Ω²/g)^(1/4) · R/L (paper Eq. 7), dimensionless.
-
-    d: grain diameter [m]; omega: drum rotation rate Ω [rad/s]; g: gravity [m/s²];
-    R: drum radius [m]; L: drum length, end plate to end plate [m].
-    """
-    return (d * omega**2 / g) ** 0.25 * R / L
-
-
-def froude(R, omega, g):
-    """Froude number Fr = R Ω²/g (dimensionless); R [m], omega [rad/s], g [m/s²].
-
-    With Λ from :func:`lambda_number`: Λ⁴ = Fr · (d/R) · (R/L)⁴.
-    """
-    return R * omega**2 / g
 
 
 @dataclass(frozen=True)

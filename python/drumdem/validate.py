@@ -27,15 +27,14 @@ import time
 import numpy as np
 
 from . import _drumdem
+from .physics import D, G, SMALL_RATIO, contact_time, damping_ratio, pair_masses, restitution, sphere_mass
 
 __all__ = ["D", "G", "PAIRS", "contact_ode", "analytic_restitution", "analytic_contact_time",
            "pair_mass", "collide", "check_restitution", "check_contact_time", "slide",
            "check_slide_plate", "check_slide_cylinder", "dense_packing", "energy_run",
            "check_energy_drift", "CHECKS", "run_all"]
 
-D = 0.008          # reference grain diameter d [m] (docs/physics.md)
-SMALL = 0.8        # small-grain diameter / d (docs/physics.md, grains)
-G = 9.81           # gravity [m/s²]
+SMALL = SMALL_RATIO  # small-grain diameter / d (docs/physics.md, grains); D, G: drumdem.physics
 PAIRS = ("dd", "ds", "ss", "dwall", "swall")
 
 TOL_RESTITUTION = 5e-3   # relative
@@ -50,29 +49,25 @@ TOL_ENERGY = 1e-5        # relative secular drift
 def grain_mass(diameter, density=None):
     """Mass of a sphere of that diameter [kg] (default density: the SimParams default)."""
     rho = _drumdem.SimParams().density if density is None else density
-    return rho * math.pi / 6.0 * diameter ** 3
+    return sphere_mass(rho, diameter)
 
 
 def pair_mass(pair, density=None):
     """Effective mass m_eff of a contact kind [kg]: m_i m_j/(m_i + m_j), or m_i on a wall."""
-    md, ms = grain_mass(D, density), grain_mass(SMALL * D, density)
-    return {"dd": md / 2, "ds": md * ms / (md + ms), "ss": ms / 2, "dwall": md, "swall": ms}[pair]
+    return pair_masses(grain_mass(D, density), grain_mass(SMALL * D, density))[pair]
 
 
-def _zeta(kn, gamma_n, m_eff):
-    return gamma_n / (2.0 * math.sqrt(kn * m_eff))
+_zeta = damping_ratio
 
 
 def analytic_restitution(kn, gamma_n, m_eff):
     """e_n = exp(−πζ/sqrt(1−ζ²)) of the unclipped linear spring–dashpot (docs/physics.md, contact law)."""
-    z = _zeta(kn, gamma_n, m_eff)
-    return math.exp(-math.pi * z / math.sqrt(1.0 - z * z))
+    return restitution(damping_ratio(kn, gamma_n, m_eff))
 
 
 def analytic_contact_time(kn, gamma_n, m_eff):
     """t_c = π/sqrt(k_n/m_eff (1−ζ²)) [s] (docs/physics.md, time integration)."""
-    z = _zeta(kn, gamma_n, m_eff)
-    return math.pi / math.sqrt(kn / m_eff * (1.0 - z * z))
+    return contact_time(kn, m_eff, damping_ratio(kn, gamma_n, m_eff))
 
 
 def contact_ode(kn, gamma_n, m_eff, clip, v0=1.0):

@@ -15,8 +15,9 @@ import sys
 import numpy as np
 
 from ..errors import InputError
+from ..physics import D, G
 
-D_DEFAULT = 0.008  # m, the reference grain (docs/physics.md, frame)
+D_DEFAULT = D  # m, the reference grain (docs/physics.md, frame)
 
 
 def add_drum_options(p, *, fit=False):
@@ -96,8 +97,8 @@ def resolve(args):
             _finite(key, v, positive=True)
         d = D_DEFAULT if args.d is None else _finite("--d", args.d, positive=True)
         R, L = args.R_over_d * d, args.L_over_d * d
-        groups = inertial_groups(lam=lambda_number(d, args.omega, 9.81, R, L),
-                                 froude=froude_number(R, args.omega, 9.81),
+        groups = inertial_groups(lam=lambda_number(d, args.omega, G, R, L),
+                                 froude=froude_number(R, args.omega, G),
                                  d_over_R=1.0 / args.R_over_d, a=a, omega_ratio=ratio, R=R)
         source = f"Ω = {args.omega:g} rad/s, R = {args.R_over_d:g} d, L = {args.L_over_d:g} d, d = {d:g} m"
     elif args.froude is not None:
