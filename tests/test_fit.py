@@ -1,7 +1,9 @@
 """Fits of Eq. 7 to synthetic profiles (SPEC §8): known parameters come back within their
 stated errors, pulls are standard normal, and the non-identifiable combination is refused."""
+import glob
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -163,3 +165,54 @@ def test_cli_fit_bad_files(tmp_path):
     r = cli("fit", str(bad), "--lambda", "0.4")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
     assert "missing column" in r.stderr
+
+
+# ---- one computation: the run's headline fit and ./drumdem fit RUNFOLDER ------------------
+RUN_FOLDERS = sorted(glob.glob(os.path.join(REPO, "results", "stiffness_s", "*", "run.json")))
+
+
+@pytest.mark.skipif(not RUN_FOLDERS, reason="no committed run folder")
+@pytest.mark.parametrize("which", [0, 1])       # frictional (Λ > 0) and frictionless plates
+def test_fit_of_a_run_folder_is_the_runs_own_fit(tmp_path, which):
+    src = os.path.dirname([p for p in RUN_FOLDERS if ("mu=0.3" in p) == (which == 0)][0])
+    run = tmp_path / "run"
+    run.mkdir()
+    for f in ("run.json", "profile.csv"):
+        shutil.copy(os.path.join(src, f), run / f)
+    with open(run / "run.json") as fh:
+        rec = json.load(fh)
+    head = rec["results"]
+    for target in (run, run / "profile.csv"):       # the folder, or its profile.csv
+        r = cli("fit", str(target), "--json")     # Λ from run.json
+        assert r.returncode == 0, r.stderr
+        out = json.loads(r.stdout)
+        assert out["lambda"] == rec["derived"]["Lambda"] and out["as_run"] is True
+        assert set(out["values"]) == set(head["fit"]["values"])
+        for k, v in head["fit"]["values"].items():   # equal but for profile.csv's 10 digits
+            assert out["values"][k] == pytest.approx(v, rel=1e-6, abs=1e-9), k
+            assert out["errors"][k] == pytest.approx(head["fit"]["errors"][k], rel=1e-5, abs=1e-9), k
+        assert out["chi2"] == pytest.approx(head["fit"]["chi2"], rel=1e-6)
+        for k in ("value", "error", "s_c", "s_e"):  # S over the same bins as the run's
+            assert out["s_index"][k] == pytest.approx(head["s_index"][k], rel=1e-6, abs=1e-12), k
+    # an explicit option is an explicit fit, no longer the run's own
+    r = cli("fit", str(run), "--no-offset", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["as_run"] is False and "y0" not in out["values"]
+
+
+def test_fit_needs_lambda_outside_a_run_folder_and_takes_model_csvs(tmp_path):
+    p = tmp_path / "profile.csv"
+    write_csv(p, X, synthetic(0.35, 0.8, 0.43, seed=3), SIG)
+    r = cli("fit", str(p))
+    assert r.returncode == 2 and "--lambda" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    model = tmp_path / "model.csv"
+    r = cli("model", "--mu-i", "0.35", "--mu-w", "0.8", "--lambda", "0.43", "--out", str(model))
+    assert r.returncode == 0, r.stderr
+    r = cli("fit", str(model), "--lambda", "0.43", "--sigma", "none", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["values"]["mu_i"] == pytest.approx(0.35, abs=1e-6)
+    assert out["values"]["mu_w"] == pytest.approx(0.8, abs=1e-5)
+    r = cli("fit", str(model), "--lambda", "0.43")   # no σ column: say how to fit it
+    assert r.returncode == 2 and "missing column" in r.stderr and "--sigma none" in r.stderr

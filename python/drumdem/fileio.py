@@ -18,7 +18,7 @@ import numpy as np
 from .errors import WriteError, os_cause
 
 __all__ = ["current_umask", "atomic_open", "jsonable", "write_json", "finite_or_none", "number_or_none",
-           "get_path", "fmt_number", "fmt_csv", "read_csv_columns"]
+           "get_path", "fmt_number", "fmt_csv", "read_csv_columns", "write_rows"]
 
 
 def current_umask() -> int:
@@ -150,3 +150,13 @@ def read_csv_columns(path) -> dict:
     header = [h.strip() for h in rows[0]]
     data = np.array([[float(v) for v in r] for r in rows[1:] if r], dtype=float).reshape(-1, len(header))
     return {h: data[:, i] for i, h in enumerate(header)}
+
+
+def write_rows(path, columns, rows):
+    """A CSV of a run folder, atomically: one header line, integers as integers, floats
+    with :func:`fmt_number`."""
+    with atomic_open(path) as f:
+        f.write(",".join(columns) + "\n")
+        for row in rows:
+            f.write(",".join(fmt_number(v) if not isinstance(v, (int, np.integer)) else str(int(v))
+                             for v in row) + "\n")

@@ -17,9 +17,7 @@ upward tail at the foot of the flow, near the wall.
 """
 from __future__ import annotations
 
-import csv
 import math
-import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,70 +26,11 @@ from scipy.optimize import least_squares
 from .errors import InputError
 from .metrics import model_s_index, s_index
 from .model import LambdaModel
+from .profile_csv import PROFILE_COLUMNS, ProfileData, read_profile_csv  # noqa: F401 (re-exported)
 
 __all__ = ["ProfileData", "FitResult", "read_profile_csv", "fit_profile", "least_squares_fit", "JointFit",
+           "headline_s_index", "headline_fit",
            "joint_fit", "PROFILE_COLUMNS"]
-
-PROFILE_COLUMNS = ("x_over_R", "y_over_R", "y_std_over_R", "n_samples")
-
-
-@dataclass(frozen=True)
-class ProfileData:
-    """A measured surface: x/R, y/R, per-bin standard deviation of y/R, samples per bin."""
-
-    x: np.ndarray
-    y: np.ndarray
-    sigma: np.ndarray
-    n: np.ndarray
-
-    def restrict(self, x_max):
-        """The bins with |x̃| ≤ x_max."""
-        keep = np.abs(self.x) <= x_max
-        return ProfileData(self.x[keep], self.y[keep], self.sigma[keep], self.n[keep])
-
-    def sem(self):
-        """Standard error of the mean per bin, σ/sqrt(n) (samples assumed independent)."""
-        return self.sigma / np.sqrt(np.maximum(self.n, 1))
-
-
-def read_profile_csv(path):
-    """Read a profile CSV (docs/run_folder.md, profile.csv) with columns ``x_over_R,y_over_R,y_std_over_R,n_samples``.
-
-    Other columns are ignored, lines starting with '#' are comments, rows with
-    n_samples == 0 or a NaN x/y are skipped. Rows come back sorted by x/R.
-    Raises InputError for a missing file, a missing column, a non-number or no usable row.
-    """
-    key = "profile"
-    if not os.path.isfile(path):
-        raise InputError(key, str(path), "file not found")
-    with open(path, newline="", encoding="utf-8") as f:
-        rows = [line for line in f if line.strip() and not line.lstrip().startswith("#")]
-    reader = csv.DictReader(rows)
-    header = [h.strip() for h in (reader.fieldnames or [])]
-    missing = [c for c in PROFILE_COLUMNS if c not in header]
-    if missing:
-        raise InputError(key, str(path), f"missing column(s) {', '.join(missing)}; "
-                                         f"need {','.join(PROFILE_COLUMNS)}")
-    reader.fieldnames = header
-    cols = {c: [] for c in PROFILE_COLUMNS}
-    for lineno, row in enumerate(reader, start=2):
-        try:
-            vals = {c: float(row[c]) for c in PROFILE_COLUMNS}
-        except (TypeError, ValueError):
-            raise InputError(key, str(path), f"row {lineno}: not a number in "
-                                             f"{','.join(PROFILE_COLUMNS)}") from None
-        if not (vals["n_samples"] > 0) or not math.isfinite(vals["x_over_R"]) \
-                or not math.isfinite(vals["y_over_R"]):
-            continue
-        for c in PROFILE_COLUMNS:
-            cols[c].append(vals[c])
-    if not cols["x_over_R"]:
-        raise InputError(key, str(path), "no bin with n_samples > 0 and finite x, y")
-    x = np.array(cols["x_over_R"])
-    order = np.argsort(x, kind="stable")
-    return ProfileData(x[order], np.array(cols["y_over_R"])[order],
-                       np.array(cols["y_std_over_R"])[order], np.array(cols["n_samples"])[order])
-
 
 def unphysical(values) -> str | None:
     """None when every friction coefficient (and a) is >= 0, else the sentence to print
@@ -318,6 +257,29 @@ def fit_profile(x, y, sigma=None, *, lam, a=1.0, mu_w=None, fit_a=False, offset=
                      x_max=float(x_max), errors_scaled=scaled, success=bool(res.success),
                      message=str(res.message), model=model, y0=float(y0),
                      s_index_data=s_data, s_index_model=s_model)
+
+
+# the headline numbers of a run (run.json results.s_index, results.fit), one computation for
+# ``./drumdem run`` and for ``./drumdem fit RUNFOLDER``
+
+def headline_s_index(x, y, sd) -> dict:
+    """The S index of a run's slice profile (docs/physics.md, shape metrics) over all its
+    bins with a finite height, σ where it is finite: run.json ``results.s_index``."""
+    x, y, sd = (np.asarray(v, float) for v in (x, y, sd))
+    ok = np.isfinite(y)
+    si = s_index(x[ok], y[ok], np.where(np.isfinite(sd[ok]), sd[ok], np.nan))
+    return {"value": si.value, "error": si.error, "s_c": si.s_c, "s_e": si.s_e}
+
+
+def headline_fit(x, y, sd, lam) -> FitResult:
+    """The fit of a run's slice profile (run.json ``results.fit``): Eq. 7 with the start
+    height ỹ0 free (a measured bed is never filled exactly to 1/2), σ the per-bin standard
+    deviation, μ_i and μ_w fitted — μ_w held at 0 when Λ = 0 (the periodic drum)."""
+    x, y, sd = (np.asarray(v, float) for v in (x, y, sd))
+    ok = np.isfinite(y)
+    if lam > 0:
+        return fit_profile(x[ok], y[ok], sd[ok], lam=lam, offset=True)
+    return fit_profile(x[ok], y[ok], sd[ok], lam=lam, mu_w=0.0, offset=True)
 
 
 # the joint fit of μ_i, μ_w over runs at their own Λ (a study)

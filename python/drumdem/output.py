@@ -22,14 +22,14 @@ import numpy as np
 
 from .fileio import atomic_open, current_umask
 from .fileio import fmt_number as _num
+from .fileio import write_rows
+from .profile_csv import PROFILE_CSV_COLUMNS, write_profile_csv  # noqa: F401 (the run folder's writers)
 
 __all__ = ["atomic_open", "PROFILE_CSV_COLUMNS", "SURFACE_XZ_CSV_COLUMNS", "FLOW_CSV_COLUMNS",
            "LAYER_CSV_COLUMNS", "write_profile_csv", "write_surface_xz_csv", "write_flow_csv",
            "write_vtu", "write_drum_vtu", "write_pvd", "side_view_png", "profile_png",
            "steady_state_png", "current_umask"]
 
-PROFILE_CSV_COLUMNS = ("x_over_R", "y_over_R", "y_std_over_R", "n_samples",
-                       "side_y_over_R", "side_y_std_over_R", "side_n_samples")
 SURFACE_XZ_CSV_COLUMNS = ("x_over_R", "z_over_L", "y_over_R", "y_std_over_R", "n_samples")
 FLOW_CSV_COLUMNS = ("x_over_R", "y_over_R", "vx", "vy", "vx_std", "vy_std", "count",
                     "solid_fraction")
@@ -37,26 +37,7 @@ LAYER_CSV_COLUMNS = ("x_over_R", "y_surf_over_R", "phi", "tan_phi", "h", "h_over
                      "shear_rate", "surface_velocity")
 
 
-# --------------------------------------------------------------------------------------------
-def _write_rows(path, columns, rows):
-    with atomic_open(path) as f:
-        f.write(",".join(columns) + "\n")
-        for row in rows:
-            f.write(",".join(_num(v) if not isinstance(v, (int, np.integer)) else str(int(v))
-                             for v in row) + "\n")
-
-
-# --------------------------------------------------------------------------------------------
-def write_profile_csv(path, profile):
-    """The free-surface profile, columns exactly PROFILE_CSV_COLUMNS (docs/run_folder.md):
-    x/R (bin centre), the slice profile y/R, its std/R over samples and sample count, then
-    the side-view profile the same way. ``profile``: a computed
-    :class:`drumdem.measure.FreeSurfaceProfile`. NaN where a bin is empty."""
-    R = profile.R
-    x, y, s, n = profile.x / R, profile.y / R, profile.y_std / R, profile.n
-    sy, ss, sn = profile.side_y / R, profile.side_y_std / R, profile.side_n
-    _write_rows(path, PROFILE_CSV_COLUMNS,
-                zip(x, y, s, (int(v) for v in n), sy, ss, (int(v) for v in sn)))
+_write_rows = write_rows
 
 
 def write_surface_xz_csv(path, profile):

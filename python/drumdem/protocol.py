@@ -652,7 +652,7 @@ class DrumRun:
 
     def _finish(self, engine, state, prof, flow) -> dict:
         from . import metrics
-        from .fit import fit_profile
+        from .fit import headline_fit, headline_s_index
         from .measure import eq1_pairs, fit_eq1, flowing_layer
         from .output import (profile_png, side_view_png, write_flow_csv, write_profile_csv, write_series_csv,
                              write_surface_xz_csv)
@@ -671,19 +671,16 @@ class DrumRun:
         x, y, sd = prof.x / cfg.R, prof.y / cfg.R, prof.y_std / cfg.R
         ok = np.isfinite(y)
         summary = {"s_index": None, "fit": None, "eq1": None}
-        si = metrics.s_index(x[ok], y[ok], np.where(np.isfinite(sd[ok]), sd[ok], np.nan))
-        summary["s_index"] = {"value": si.value, "error": si.error, "s_c": si.s_c, "s_e": si.s_e}
+        # the headline S and fit: the same computation as ./drumdem fit RUNFOLDER
+        summary["s_index"] = headline_s_index(x, y, sd)
         lam = cfg.lam()
         model_curve = None
         try:
+            fr = headline_fit(x, y, sd, lam)
+            summary["fit"] = fr.as_dict()
             if lam > 0:
-                fr = fit_profile(x[ok], y[ok], sd[ok], lam=lam, offset=True)
-                summary["fit"] = fr.as_dict()
                 xs = np.linspace(-1, 1, 401)
                 model_curve = (xs, fr.model(xs, y0=fr.y0 or 0.0, follow_wall=True))
-            else:
-                fr = fit_profile(x[ok], y[ok], sd[ok], lam=lam, mu_w=0.0, offset=True)
-                summary["fit"] = fr.as_dict()
         except Exception as err:
             self.log(f"warning: model fit failed ({err})")
         if layer is not None and not cfg["drum"]["periodic"]:
