@@ -17,11 +17,13 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 from dataclasses import dataclass
 
 import numpy as np
 
-from .metrics import COLLAPSE_X_MAX, _common_grid, _on_grid
+from .measure import bed_rotation_rate_field
+from .metrics import COLLAPSE_X_MAX, _common_grid, _on_grid, shape_metrics
 
 __all__ = ["RunSummary", "run_summary", "group_difference", "REPRODUCES_RATIO"]
 
@@ -43,11 +45,6 @@ class RunSummary:
 def run_summary(label, folder, record, profile) -> RunSummary:
     """From a run folder's record (run.json), its profile (:class:`drumdem.fit.ProfileData`)
     and, for runs without per-sample series, its flow.csv (the bed's rotation rate)."""
-    from pathlib import Path
-
-    from .measure import bed_rotation_rate_field
-    from .metrics import shape_metrics
-
     shape = shape_metrics(profile.x, profile.y)
     sc = {k: shape.get(k, math.nan) for k in ("S", "mean_slope", "slope_foot", "slope_top", "asymmetry", "a3")}
     om = record.get("config", {}).get("drum", {}).get("omega")

@@ -24,6 +24,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .errors import InputError
+from .fileio import finite_or_none
 from .metrics import model_s_index, s_index
 from .model import LambdaModel
 from .profile_csv import PROFILE_COLUMNS, ProfileData, read_profile_csv  # noqa: F401 (re-exported)
@@ -83,8 +84,7 @@ class FitResult:
 
     def as_dict(self):
         """JSON-ready summary."""
-        def num(v):
-            return None if v is None or not math.isfinite(v) else float(v)
+        num = finite_or_none
         d = {
             "values": {k: num(v) for k, v in self.values.items()},
             "errors": {k: num(v) for k, v in self.errors.items()},
@@ -327,8 +327,7 @@ class JointFit:
         return None, None
 
     def as_dict(self):
-        def num(v):
-            return None if v is None or not math.isfinite(v) else float(v)
+        num = finite_or_none
         return {"mu_i": num(self.mu_i), "mu_i_error": num(self.mu_i_error),
                 "mu_w": {str(g): num(v) for g, v in self.mu_w.items()},
                 "mu_w_error": {str(g): num(v) for g, v in self.mu_w_error.items()},

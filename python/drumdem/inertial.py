@@ -45,6 +45,8 @@ from scipy.optimize import least_squares
 
 from . import _drumdem, physics
 from .errors import InputError
+from .fileio import finite_or_none
+from .metrics import model_s_index, s_index, shape_metrics
 from .model import SurfaceProfile
 
 __all__ = ["InertialModel", "InertialGroups", "inertial_groups", "groups_for_config",
@@ -225,13 +227,11 @@ class InertialModel:
 
     def s_index(self, x0=0.0, y0=None, **windows):
         """The model's S index (docs/physics.md, shape metrics) on the dense output, as :func:`metrics.model_s_index`."""
-        from .metrics import model_s_index
         return model_s_index(self, x0=x0, y0=self._y0(y0), **windows)
 
     def shape(self, x=BIN_CENTRES, x0=0.0, y0=None):
         """:func:`metrics.shape_metrics` of the surface sampled on the bins ``x`` (the DEM's by
         default, the wall followed beyond the crossings as a measured profile does)."""
-        from .metrics import shape_metrics
         xs = np.asarray(x, float)
         return shape_metrics(xs, self(xs, x0, y0, follow_wall=True))
 
@@ -276,8 +276,7 @@ class InertialFitResult:
         return self.model.beta
 
     def as_dict(self):
-        def num(v):
-            return None if v is None or not math.isfinite(v) else float(v)
+        num = finite_or_none
         s = self.s_index_data
         return {
             "model": "inertial",
@@ -449,7 +448,6 @@ def fit_inertial_profile(x, y, sigma=None, *, lam, inertia, a=1.0, omega_ratio=1
         fixed["mu_i"] = float(mu_i)
     if not offset:
         fixed["fill"] = float(fill)
-    from .metrics import model_s_index, s_index
     try:
         s_data = s_index(x, y, None if sigma is None else sig)
     except ValueError:

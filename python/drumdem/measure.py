@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _drumdem, physics
+from .metrics import shape_metrics
+from .profile_csv import ProfileData
 
 __all__ = ["D", "FreeSurfaceProfile", "FlowField", "FlowingLayer", "Eq1Fit", "FillFraction",
            "local_slope", "flowing_layer", "eq1_pairs", "fit_eq1", "measured_fill_fraction",
@@ -145,8 +147,6 @@ class FreeSurfaceProfile(_Computed):
     def profile_data(self, kind="slice"):
         """The profile in reduced units as :class:`drumdem.fit.ProfileData` (bins with at
         least one sample only): kind 'slice' or 'side'."""
-        from .fit import ProfileData
-
         if kind == "slice":
             y, s, n = self.y, self.y_std, self.n
         elif kind == "side":
@@ -539,8 +539,6 @@ def frame_metrics(positions, radii, velocities, R, L, *, bin_width=D, slice_widt
                   periodic=False) -> dict:
     """One frame's surface shape (:func:`drumdem.metrics.shape_metrics` of its slice profile)
     and bed rotation rate ``omega_bed``: the time series that shows when a run is steady."""
-    from .metrics import shape_metrics
-
     prof = FreeSurfaceProfile(R, L, bin_width=bin_width, slice_width=slice_width,
                               periodic=periodic).compute(positions, radii)
     y = prof.y

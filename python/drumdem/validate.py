@@ -27,6 +27,7 @@ import time
 import numpy as np
 
 from . import _drumdem
+from .config import RunConfig
 from .physics import D, G, SMALL_RATIO, contact_time, damping_ratio, pair_masses, restitution, sphere_mass
 
 __all__ = ["D", "G", "PAIRS", "contact_ode", "analytic_restitution", "analytic_contact_time",
@@ -551,8 +552,6 @@ STICK_RECORD_STEPS = 2000
 
 
 def _stick_params(stiffness, threads=1, slip_cap=True):
-    from .config import RunConfig
-
     cfg = RunConfig({"time": {"stiffness": float(stiffness)}})
     p = cfg.sim_params(threads=threads)
     p.slip_cap = bool(slip_cap)
