@@ -17,7 +17,7 @@ import numpy as np
 
 from .errors import WriteError, os_cause
 
-__all__ = ["current_umask", "atomic_open", "jsonable", "write_json", "finite_or_none", "number_or_none",
+__all__ = ["current_umask", "atomic_open", "jsonable", "write_json", "finite_or_none", "nonfinite_to_none", "number_or_none",
            "get_path", "fmt_number", "fmt_csv", "read_csv_columns", "write_rows"]
 
 
@@ -102,6 +102,17 @@ def write_json(path, obj):
 def finite_or_none(v):
     """A float for JSON: None for None or a non-finite number (JSON has no NaN)."""
     return None if v is None or not math.isfinite(v) else float(v)
+
+
+def nonfinite_to_none(obj):
+    """JSON has no NaN/Infinity: every non-finite float of a nested dict/list/tuple as None."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: nonfinite_to_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [nonfinite_to_none(v) for v in obj]
+    return obj
 
 
 def number_or_none(v):

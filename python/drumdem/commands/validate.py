@@ -1,10 +1,10 @@
 """``drumdem validate``: the engine's physics checks, measured against expected (docs/commands.md,
 validate)."""
 import json
-import math
 import sys
 
 from ..errors import InputError
+from ..fileio import nonfinite_to_none
 
 
 def register(subparsers):
@@ -27,15 +27,7 @@ def _fmt(v):
     return f"{v:.4e}" if isinstance(v, float) else str(v)
 
 
-def _clean(obj):
-    """JSON has no NaN/Infinity: write them as null."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
-    return obj
+_clean = nonfinite_to_none
 
 
 def run(args):
