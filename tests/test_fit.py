@@ -216,3 +216,23 @@ def test_fit_needs_lambda_outside_a_run_folder_and_takes_model_csvs(tmp_path):
     assert out["values"]["mu_w"] == pytest.approx(0.8, abs=1e-5)
     r = cli("fit", str(model), "--lambda", "0.43")   # no σ column: say how to fit it
     assert r.returncode == 2 and "missing column" in r.stderr and "--sigma none" in r.stderr
+
+
+def test_fit_profile_and_joint_fit_share_one_least_squares_core(monkeypatch):
+    from drumdem import fit as F
+
+    calls = []
+    core = F.least_squares_fit
+
+    def counted(*args, **kw):
+        calls.append(kw["unit_weights"])
+        return core(*args, **kw)
+
+    monkeypatch.setattr(F, "least_squares_fit", counted)
+    y = synthetic(0.35, 0.8, 0.43, seed=5)
+    single = F.fit_profile(X, y, np.full_like(X, SIG), lam=0.43, offset=True)
+    assert calls == [False]
+    calls.clear()
+    joint = F.joint_fit([(X, y)], [0.43], [np.full_like(X, SIG)])
+    assert calls[-1] is False and len(calls) == 2     # the start value (a single fit), then the joint fit
+    assert joint.mu_i == pytest.approx(single.values["mu_i"], abs=1e-6)
