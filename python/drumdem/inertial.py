@@ -124,7 +124,7 @@ def inertial_groups(*, lam, froude, d_over_R, a=1.0, omega_ratio=1.0, R=None, g=
 
 
 def groups_for_config(cfg, a=1.0, omega_ratio=1.0):
-    """:class:`InertialGroups` of a :class:`drumdem.config.RunConfig` (its R, L, d, Ω, g = 9.81;
+    """:class:`InertialGroups` of a :class:`drumdem.config.RunConfig` (its R, L, d, Ω, g = physics.G;
     Λ = cfg.lam(), 0 for the periodic drum). a: shear-rate constant (the paper's 1, or the
     measured surface shear rate over sqrt(g/d)); omega_ratio: measured bed rotation / Ω."""
     return inertial_groups(lam=cfg.lam(), froude=cfg.froude(), d_over_R=cfg.d / cfg.R, a=a,

@@ -116,12 +116,12 @@ def _slide_geometry(wall, cfg, speed=0.5):
         rho_c = 0.05
         pos = (rho_c, 0.0, r - delta)
         region = "region w plane 0 0 0 0 0 1 side in units box rotate v_theta 0 0 0 0 0 1"
-        gravity = "fix g all gravity 9.81 vector 0 0 -1"
+        gravity = f"fix g all gravity {G:g} vector 0 0 -1"
     else:
         rho_c = 0.5
         pos = (0.0, -(rho_c - r + delta), 0.02)
         region = f"region w cylinder z 0 0 {_f(rho_c)} INF INF side in units box rotate v_theta 0 0 0 0 0 1"
-        gravity = "fix g all gravity 9.81 vector 0 -1 0"
+        gravity = f"fix g all gravity {G:g} vector 0 -1 0"
     return pos, region, gravity, speed / rho_c, c, m
 
 
