@@ -2,6 +2,7 @@
 summary is there whether or not the figures are drawn, and the side views are drawn from the
 runs' data (flow.csv, profile.csv) on one shared colour scale, not from their pictures."""
 import json
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -113,3 +114,21 @@ def test_side_views_are_drawn_from_the_runs_data_on_one_colour_scale(tmp_path):
     assert not any(isinstance(a, mimage.AxesImage) for ax in fig.axes for a in ax.get_images())
     colour_bars = [ax for ax in fig.axes if ax.get_label() == "<colorbar>"]
     assert len(colour_bars) == 1
+
+
+def test_cli_only_summary_without_figures(tmp_path):
+    import subprocess
+    import sys
+
+    study, root = _fake_study(tmp_path)
+    path = tmp_path / "fake.toml"
+    path.write_text('[study]\nname = "fake"\nfigures = ["side_views", "fig5_collapse", "s_vs_lambda", "stiffness"]\n'
+                    '[study.zip]\n"drum.omega" = [0.4, 0.4, 0.8]\n"run.seed" = [1, 2, 3]\n'
+                    '[drum]\nR_over_d = 8\nL_over_d = 3\n[time]\nstiffness = 0.01\n')
+    drumdem = str(Path(__file__).resolve().parents[1] / "drumdem")
+    r = subprocess.run([sys.executable, drumdem, "study", str(path), "--only-summary", "--no-figures",
+                        "--out", str(root)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "numbers only" in r.stdout and not any(root.glob("*.png"))
+    summary = json.loads((root / "summary.json").read_text())
+    assert summary["complete"] == 3 and summary["collapse"] and summary["stiffness"]

@@ -26,6 +26,8 @@ def register(sub):
     p.add_argument("--dry-run", action="store_true", help="list the expanded runs and their state; run nothing")
     p.add_argument("--only-summary", action="store_true",
                    help="run nothing; rewrite summary and figures from the complete runs")
+    p.add_argument("--no-figures", action="store_true",
+                   help="write summary.csv and summary.json only (the same numbers), no PNG")
     p.set_defaults(func=main)
 
 
@@ -82,8 +84,9 @@ def main(args):
     if not args.only_summary:
         outcomes = run_study(study, root, jobs=args.jobs, threads=args.threads,
                              scheduler=args.scheduler, log=log)
-    summary = summarize(study, root, outcomes, log=log)
-    figs = [f"{k}: {v['file']}" if "file" in v else f"{k}: {v.get('skipped') or v.get('error')}"
+    summary = summarize(study, root, outcomes, log=log, figures=not args.no_figures)
+    figs = [f"{k}: {v['file']}" if "file" in v else
+            f"{k}: {v.get('skipped') or v.get('error') or 'numbers only (--no-figures)'}"
             for k, v in summary["figures"].items()]
     print(f"summary: {root}/summary.csv, {root}/summary.json" + ("".join(f"\n  {f}" for f in figs)))
     bad = summary["failed"] + summary["incomplete"]
