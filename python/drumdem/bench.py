@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from .config import RunConfig
-from .physics import G, scale_gamma_n, scale_kn
 from .engine import NativeEngine
+from .physics import G, scale_gamma_n, scale_kn
 
 CACHE = Path(__file__).resolve().parents[2] / "build" / "bench-cache"
 DT = 5e-6
