@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import time
 from pathlib import Path
 
@@ -25,6 +24,7 @@ import numpy as np
 from . import stages
 from .config import RunConfig
 from .engine import NativeEngine
+from .physics import G, scale_gamma_n, scale_kn
 
 CACHE = Path(__file__).resolve().parents[2] / "build" / "bench-cache"
 DT = 5e-6
@@ -48,7 +48,7 @@ def _set_stiffness(engine: NativeEngine, stiff: list, s: float, dt: float):
     from . import _drumdem as E
 
     def scaled(c):
-        return E.ContactParams(s * c.kn, math.sqrt(s) * c.gamma_n, c.gamma_t, c.mu, s * c.kt)
+        return E.ContactParams(scale_kn(s, c.kn), scale_gamma_n(s, c.gamma_n), c.gamma_t, c.mu, scale_kn(s, c.kt))
 
     engine.set_contacts([scaled(c) for c in stiff[0]], [scaled(c) for c in stiff[1]], dt)
 

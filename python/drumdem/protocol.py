@@ -49,6 +49,8 @@ from .measurements import (SERIES_KEYS, CheckpointFieldError, FlowMeasurement, P
 from .measurements import flatten as _flatten  # noqa: F401  (checkpoint helpers, kept importable here)
 from .measurements import unflatten as _unflatten  # noqa: F401
 from .output import atomic_open
+from .fileio import jsonable as _jsonable
+from .fileio import write_json
 
 PHASES = ("fill", "settle", "spin", "window", "done")
 CHECKPOINT = "checkpoint.npz"
@@ -130,20 +132,7 @@ def machine_info() -> dict:
 # ----------------------------------------------------------------------------------------
 # atomic files
 
-def _atomic_json(path, obj):
-    with atomic_open(path) as fh:
-        json.dump(obj, fh, indent=2, default=_jsonable)
-        fh.write("\n")
-
-
-def _jsonable(v):
-    if isinstance(v, (np.floating, np.integer)):
-        return v.item()
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, Path):
-        return str(v)
-    raise TypeError(f"not JSON serialisable: {type(v)}")
+_atomic_json = write_json
 
 
 def _save_npz(path: Path, arrays: dict):
@@ -670,7 +659,7 @@ class DrumRun:
         from the spread of the instantaneous surface), the bed's rotation rate, the steady
         state. A part that cannot be measured is logged and left None; the rest is kept."""
         from . import metrics
-        from .fit import fit_profile
+        from .fit import headline_fit, headline_s_index
         from .measure import eq1_pairs, fit_eq1, flowing_layer
 
         cfg = self.config
@@ -685,19 +674,16 @@ class DrumRun:
         x, y, sd = prof.x / cfg.R, prof.y / cfg.R, prof.y_std / cfg.R
         ok = np.isfinite(y)
         summary = {"s_index": None, "fit": None, "eq1": None}
-        si = metrics.s_index(x[ok], y[ok], np.where(np.isfinite(sd[ok]), sd[ok], np.nan))
-        summary["s_index"] = {"value": si.value, "error": si.error, "s_c": si.s_c, "s_e": si.s_e}
+        # the headline S and fit: the same computation as ./drumdem fit RUNFOLDER
+        summary["s_index"] = headline_s_index(x, y, sd)
         lam = cfg.lam()
         model_curve = None
         try:
+            fr = headline_fit(x, y, sd, lam)
+            summary["fit"] = fr.as_dict()
             if lam > 0:
-                fr = fit_profile(x[ok], y[ok], sd[ok], lam=lam, offset=True)
-                summary["fit"] = fr.as_dict()
                 xs = np.linspace(-1, 1, 401)
                 model_curve = (xs, fr.model(xs, y0=fr.y0 or 0.0, follow_wall=True))
-            else:
-                fr = fit_profile(x[ok], y[ok], sd[ok], lam=lam, mu_w=0.0, offset=True)
-                summary["fit"] = fr.as_dict()
         except Exception as err:
             self.log(f"warning: model fit failed ({err})")
         if layer is not None and not cfg["drum"]["periodic"]:
