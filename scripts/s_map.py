@@ -86,7 +86,7 @@ def load_runs(folders):
                 "study": study.name, "folder": folder.name, "cfg": cfg, "profile": prof,
                 "Lambda": cfg.lam(), "Fr": cfg.froude(), "R_over_d": cfg["drum"]["R_over_d"],
                 "L_over_d": cfg["drum"]["L_over_d"], "periodic": bool(cfg["drum"]["periodic"]),
-                "omega": cfg["drum"]["omega"], "plates_mu": cfg["walls"]["plates"]["mu"],
+                "omega": cfg["drum"]["omega"], "plates_mu": cfg.contact("plates")["mu"],
                 "stiffness": cfg["time"]["stiffness"], "seed": cfg["run"]["seed"],
                 "a": a, "omega_ratio": math.nan if om is None else float(om),
                 **{f"dem_{k}": v for k, v in shape_metrics(prof.x, prof.y).items() if k in SHAPE},
