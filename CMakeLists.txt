@@ -18,6 +18,10 @@ find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Boost 1.74 REQUIRED)
 find_package(OpenMP REQUIRED COMPONENTS CXX)
 
-option(DRUMDEM_NATIVE_ARCH "Compile for this machine's CPU (-march=native)" ON)
+# Portable by default: baseline x86-64, with the pair kernel also compiled for AVX2 and
+# AVX-512 and chosen at run time from the CPU (yade-ext/include/drumdem/Kernel.h), so a
+# module built on one node runs on any x86-64 worker. ON compiles everything for this CPU
+# only (-march=native; may SIGILL elsewhere); results are bit-identical either way.
+option(DRUMDEM_NATIVE_ARCH "Compile for this machine's CPU only (-march=native)" OFF)
 
 add_subdirectory(yade-ext)

@@ -6,6 +6,14 @@ target_link_libraries(drumdem_core PUBLIC Eigen3::Eigen Boost::headers OpenMP::O
 target_compile_options(drumdem_core PRIVATE -Wall -Wextra -O3)
 if(DRUMDEM_NATIVE_ARCH)
   target_compile_options(drumdem_core PUBLIC -march=native)
+  target_compile_definitions(drumdem_core PRIVATE DRUMDEM_NATIVE_BUILD)
+else()
+  # The portable build's per-ISA kernels (src/Kernels.cpp): generic tuning turns the vector
+  # gathers off, and without them GCC leaves the pair loop scalar; allowing them gives the
+  # AVX-512 path the loop -march=native gives. A tuning flag: no instruction outside each
+  # function's target ISA is used, and the baseline path stays SSE2.
+  set_source_files_properties(src/Kernels.cpp PROPERTIES COMPILE_OPTIONS
+    "-mtune-ctrl=use_gather_2parts,use_gather_4parts,use_gather")
 endif()
 # Bit-for-bit reproducibility: no contraction into FMA that could differ between code paths.
 target_compile_options(drumdem_core PUBLIC -ffp-contract=off)

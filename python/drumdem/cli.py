@@ -34,7 +34,8 @@ def version_text() -> str:
     try:
         from . import _drumdem
 
-        parts.append(f"native module {os.path.basename(_drumdem.__file__)} built with {_drumdem.build_compiler()}")
+        parts.append(f"native module {os.path.basename(_drumdem.__file__)} built with {_drumdem.build_compiler()} "
+                     f"for {_drumdem.build_isa()}, kernel {_drumdem.kernel_isa()}")
     except Exception as err:  # noqa: BLE001
         parts.append(f"native module not importable ({type(err).__name__}: {err})")
     return ", ".join(parts)

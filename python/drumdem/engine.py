@@ -135,7 +135,8 @@ class NativeEngine:
     def info(self) -> dict:
         from . import _drumdem as E
 
-        return {"backend": "native", "compiler": E.build_compiler(), "threads": self.params.threads}
+        return {"backend": "native", "compiler": E.build_compiler(), "build_isa": E.build_isa(),
+                "kernel_isa": E.kernel_isa(), "threads": self.params.threads}
 
     def fingerprint(self) -> str:
         """A hash of what this build computes with these parameters: ~300 grains thrown at

@@ -6,6 +6,7 @@
 
 #include "drumdem/BuildInfo.h"
 #include "drumdem/ContactLaw.h"
+#include "drumdem/Kernel.h"
 #include "drumdem/Simulation.h"
 
 namespace py = pybind11;
@@ -224,6 +225,22 @@ void export_Simulation(py::module_& m) {
                  return out;
              }, "touching contacts now: rows id_i, id_j (−1−wall for a wall: −1 cylinder, −2 plate z=0, "
                 "−3 plate z=L), F_n, F_t[3] (on i), v_t[3] (slip of i), sliding (0/1)")
+        .def("check_kernel_against_law", [](Simulation& s) {
+                 const KernelLawCheck c = s.checkKernelAgainstLaw();
+                 py::dict o;
+                 auto three = [](const std::size_t* v) { return py::make_tuple(v[0], v[1], v[2]); };
+                 o["kernel_isa"] = c.kernelIsa;
+                 o["slots"] = c.slots;
+                 o["pair_sliding"] = three(c.pairSliding);
+                 o["pair_sticking"] = three(c.pairSticking);
+                 o["pair_tensile"] = c.pairTensile;
+                 o["wall_sliding"] = three(c.wallSliding);
+                 o["wall_sticking"] = three(c.wallSticking);
+                 o["mismatches"] = c.mismatches;
+                 o["first_mismatch"] = c.firstMismatch;
+                 return o;
+             }, "test hook: the SIMD kernel's per-slot results and per-grain forces and torques against "
+                "ContactLaw.h, bit for bit (counts per pair kind dd/ds/ss and per wall cylinder/z=0/z=L)")
         .def("request_rebuild", &Simulation::requestRebuild)
         .def("save_state", [](const Simulation& s) {
                  py::dict o;
@@ -244,6 +261,13 @@ void export_Simulation(py::module_& m) {
     m.def("capped_gamma_t", &cappedGammaT, py::arg("gamma_t"), py::arg("m_eff"), py::arg("dt"),
           "min(γ_t, m_eff/(7/2 dt)): the γ_t the engine uses with the slip cap on");
     m.def("build_compiler", &buildCompiler);
+    m.def("build_isa", &kernel::buildIsa,
+          "what the engine was compiled for: 'x86-64' (portable, kernel chosen at run time) or 'native'");
+    m.def("kernel_isa", &kernel::kernelIsa,
+          "the pair kernel's ISA path in use: 'avx512', 'avx2', 'default' (or 'native')");
+    m.def("available_isas", &kernel::availableIsas, "the kernel paths this build holds that this CPU runs, best first");
+    m.def("set_kernel_isa", &kernel::setKernelIsa, py::arg("name"),
+          "force a kernel path (as DRUMDEM_ISA does): results are bit-identical on every path");
     m.def("openmp_max_threads", &openmpMaxThreads);
 }
 

@@ -1,5 +1,8 @@
 #include "drumdem/Simulation.h"
 
+#include "drumdem/Kernel.h"
+#include "drumdem/Walls.h"
+
 #include <omp.h>
 
 #include <algorithm>
@@ -452,52 +455,6 @@ bool Simulation::needRebuild() {
 // ------------------------------------------------------------------------------------
 // Forces (SPEC §3, §4). Each grain gathers its own contacts from the full list.
 
-namespace {
-
-// Grain i against the analytic walls (SPEC §4): bodies of infinite mass and radius moving
-// rigidly at Ω ẑ × c, under the same law as a grain pair. Adds to f and t; xiw holds the
-// grain's three wall springs (spring–slider only; reset when a contact opens).
-// wallP[w][k]: the constants of wall w for a grain of kind k (γ_t after the slip cap).
-template <bool Slider>
-inline void wallForces(const SimParams& p, const ContactParams (*wallP)[2], int kind, const Vec3& pi,
-                       const Vec3& vi, const Vec3& wi, double ri, Vec3* xiw, Vec3& f, Vec3& t,
-                       double& deepest) {
-    const double W = p.omega, R = p.radius, L = p.length, dt = p.dt;
-    const bool clip = p.clip;
-    auto wall = [&](int w, const Vec3& nrm, double delta) {
-        const Vec3 c = pi + (ri - delta) * nrm;  // the wall's material point
-        const Vec3 vw(-W * c.y(), W * c.x(), 0.0);
-        const Vec3 vrel = vi + (ri * wi).cross(nrm) - vw;
-        const double vn = vrel.dot(nrm);
-        const ContactParams& cp = wallP[w][kind];
-        const double fn = normalForce(cp, delta, vn, clip);
-        const Vec3 vt = vrel - vn * nrm;
-        Vec3 ft;
-        if constexpr (Slider) ft = springSlider(cp, nrm, vt, fn, dt, xiw[w]);
-        else ft = regularizedCoulomb(cp, vt, fn);
-        f += -fn * nrm + ft;
-        t += ri * nrm.cross(ft);
-        deepest = std::max(deepest, delta);
-    };
-    if (p.cylinder) {
-        const double rho2 = pi.x() * pi.x() + pi.y() * pi.y();
-        const double lim = R - ri;
-        if (rho2 > lim * lim && rho2 > 0.0) {
-            const double rho = std::sqrt(rho2);
-            wall(Cylinder, Vec3(pi.x() / rho, pi.y() / rho, 0.0), rho - lim);
-        } else if constexpr (Slider) {
-            xiw[Cylinder].setZero();
-        }
-    }
-    if (p.plates) {
-        if (pi.z() < ri) wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
-        else if constexpr (Slider) xiw[PlateBottom].setZero();
-        if (pi.z() > L - ri) wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
-        else if constexpr (Slider) xiw[PlateTop].setZero();
-    }
-}
-
-}  // namespace
 
 void Simulation::wallTable(ContactParams wallP[3][2], double pairGammaT[3]) const {
     double pair[3], wall[3][2];
@@ -529,107 +486,39 @@ void Simulation::computeForces(bool packed) {
     else p_.periodic ? computeForcesFlat<true>() : computeForcesFlat<false>();
 }
 
-// The paper's (history-free) law, written for SIMD: pass A evaluates every slot of the
-// half list as one flat, branch-free loop (gathers of both grains, contact and sliding
-// decided by masks), storing the force on the row grain and n × F_t per slot; pass B gives
-// each grain gravity, its walls, its own slots (+) and its incoming slots (−), in a fixed
-// order. Pass A touches ~1.8 slots per contact but runs eight lanes at a time.
+// The paper's (history-free) law, written for SIMD: the kernel (src/ForcesFlat.inc) is
+// compiled once per ISA and the fastest one this CPU runs is called (Kernel.h).
 template <bool Periodic>
 void Simulation::computeForcesFlat() {
-    const std::size_t n = size();
-    const std::size_t nslot = nbr_.size();
-    const bool clip = p_.clip;
-    const double L = p_.length, halfL = 0.5 * L;
-    const double gx = p_.gx, gy = p_.gy, gz = p_.gz;
-    double KN[3], GN[3], GT[3], MU[3];
+    kernel::FlatArgs a;
+    a.n = size();
+    a.nslot = nbr_.size();
+    a.threads = p_.threads;
+    a.periodic = Periodic;
+    a.clip = p_.clip;
+    a.L = p_.length;
+    a.halfL = 0.5 * a.L;
+    a.gx = p_.gx; a.gy = p_.gy; a.gz = p_.gz;
     ContactParams wallP[3][2];
-    wallTable(wallP, GT);
+    wallTable(wallP, a.GT);
     for (int k = 0; k < 3; ++k) {
-        KN[k] = p_.grain[k].kn; GN[k] = p_.grain[k].gammaN; MU[k] = p_.grain[k].mu;
+        a.KN[k] = p_.grain[k].kn; a.GN[k] = p_.grain[k].gammaN; a.MU[k] = p_.grain[k].mu;
     }
-    const PosRad* __restrict P = packPos_.data();
-    const Motion* __restrict M = packMot_.data();
-    const std::int32_t* __restrict ROW = rowOf_.data();
-    const std::int32_t* __restrict NBR = nbr_.data();
-    const std::int32_t* __restrict START = nbrStart_.data();
-    const std::int32_t* __restrict INSTART = inStart_.data();
-    const std::int32_t* __restrict INSLOT = inSlot_.data();
-    const double* __restrict MASS = m_.data();
-    PairResult* __restrict PR = pairBuf_.data();
-    double* __restrict FX = fx_.data();
-    double* __restrict FY = fy_.data();
-    double* __restrict FZ = fz_.data();
-    double* __restrict TX = tx_.data();
-    double* __restrict TY = ty_.data();
-    double* __restrict TZ = tz_.data();
-    double worst = 0.0, worstPairs = 0.0;
-#pragma omp parallel num_threads(p_.threads) reduction(max : worst)
-    {
-#pragma omp for simd schedule(static) reduction(max : worstPairs)
-    for (std::size_t s = 0; s < nslot; ++s) {
-        const std::int32_t i = ROW[s], j = NBR[s];
-        double dz = P[j].z - P[i].z;
-        if constexpr (Periodic) dz = dz > halfL ? dz - L : (dz < -halfL ? dz + L : dz);
-        const double dx = P[j].x - P[i].x, dy = P[j].y - P[i].y;
-        const double ri = P[i].r, rj = P[j].r, rs = ri + rj;
-        const double d2 = dx * dx + dy * dy + dz * dz;
-        const bool touch = d2 < rs * rs;
-        const double dist = std::sqrt(d2);
-        const double inv = 1.0 / dist;
-        const double nx = dx * inv, ny = dy * inv, nz = dz * inv;
-        const double delta = rs - dist;
-        // vrel = (v_i − v_j) + (r_i ω_i + r_j ω_j) × n
-        const double ox = ri * M[i].wx + rj * M[j].wx, oy = ri * M[i].wy + rj * M[j].wy,
-                     oz = ri * M[i].wz + rj * M[j].wz;
-        const double ux = (M[i].vx - M[j].vx) + (oy * nz - oz * ny);
-        const double uy = (M[i].vy - M[j].vy) + (oz * nx - ox * nz);
-        const double uz = (M[i].vz - M[j].vz) + (ox * ny - oy * nx);
-        const double vn = ux * nx + uy * ny + uz * nz;
-        const int pk = int(M[i].kind) + int(M[j].kind);
-        double fn = KN[pk] * delta + GN[pk] * vn;                    // normalForce
-        fn = (clip && fn < 0.0) ? 0.0 : fn;
-        const double tx = ux - vn * nx, ty = uy - vn * ny, tz = uz - vn * nz;
-        const double vt2 = tx * tx + ty * ty + tz * tz;
-        const double cap = MU[pk] * (fn > 0.0 ? fn : 0.0);          // regularizedCoulomb
-        const bool sliding = GT[pk] * GT[pk] * vt2 > cap * cap;
-        const double scale = sliding ? cap / std::sqrt(vt2) : GT[pk];
-        const double fx = -fn * nx - scale * tx, fy = -fn * ny - scale * ty, fz = -fn * nz - scale * tz;
-        const double ftx = -scale * tx, fty = -scale * ty, ftz = -scale * tz;
-        PR[s].fx = touch ? fx : 0.0;
-        PR[s].fy = touch ? fy : 0.0;
-        PR[s].fz = touch ? fz : 0.0;
-        PR[s].cx = touch ? ny * ftz - nz * fty : 0.0;
-        PR[s].cy = touch ? nz * ftx - nx * ftz : 0.0;
-        PR[s].cz = touch ? nx * fty - ny * ftx : 0.0;
-        worstPairs = std::max(worstPairs, touch ? delta : 0.0);
-    }
-#pragma omp for schedule(static)
-    for (std::size_t i = 0; i < n; ++i) {
-        const Vec3 pi(P[i].x, P[i].y, P[i].z);
-        const Vec3 vi(M[i].vx, M[i].vy, M[i].vz);
-        const Vec3 wi(M[i].wx, M[i].wy, M[i].wz);
-        const double ri = P[i].r, mi = MASS[i];
-        Vec3 f(mi * gx, mi * gy, mi * gz);
-        Vec3 t = Vec3::Zero();
-        double deepest = 0.0;
-        wallForces<false>(p_, wallP, int(M[i].kind), pi, vi, wi, ri, nullptr, f, t, deepest);
-        Vec3 c = Vec3::Zero();
-        for (std::int32_t s = START[i]; s < START[i + 1]; ++s) {
-            f += Vec3(PR[s].fx, PR[s].fy, PR[s].fz);
-            c += Vec3(PR[s].cx, PR[s].cy, PR[s].cz);
-        }
-        for (std::int32_t q = INSTART[i]; q < INSTART[i + 1]; ++q) {
-            const PairResult& r = PR[INSLOT[q]];
-            f -= Vec3(r.fx, r.fy, r.fz);
-            c += Vec3(r.cx, r.cy, r.cz);
-        }
-        t += ri * c;
-        FX[i] = f.x(); FY[i] = f.y(); FZ[i] = f.z();
-        TX[i] = t.x(); TY[i] = t.y(); TZ[i] = t.z();
-        worst = std::max(worst, deepest);
-    }
-    }
-    maxOverlapSeen_ = std::max({maxOverlapSeen_, worst, worstPairs});
+    a.params = &p_;
+    a.wallP = wallP;
+    a.P = packPos_.data();
+    a.M = packMot_.data();
+    a.ROW = rowOf_.data();
+    a.NBR = nbr_.data();
+    a.START = nbrStart_.data();
+    a.INSTART = inStart_.data();
+    a.INSLOT = inSlot_.data();
+    a.MASS = m_.data();
+    a.PR = pairBuf_.data();
+    a.FX = fx_.data(); a.FY = fy_.data(); a.FZ = fz_.data();
+    a.TX = tx_.data(); a.TY = ty_.data(); a.TZ = tz_.data();
+    kernel::flatKernel()(a);
+    maxOverlapSeen_ = std::max({maxOverlapSeen_, a.worstWalls, a.worstPairs});
 }
 
 // The hot loop. Everything it reads is copied to locals or read through restrict pointers
@@ -719,7 +608,7 @@ void Simulation::computeForcesImpl() {
             t += ri * c;
             deepest = std::max(deepest, delta);
         }
-        wallForces<Slider>(p_, wallP, ki, pi, vi, wi, ri, Slider ? &XIW[3 * i] : nullptr, f, t, deepest);
+        walls::wallForces<Slider>(p_, wallP, ki, pi, vi, wi, ri, Slider ? &XIW[3 * i] : nullptr, f, t, deepest);
         FX[i] = f.x(); FY[i] = f.y(); FZ[i] = f.z();
         TX[i] = t.x(); TY[i] = t.y(); TZ[i] = t.z();
         worst = std::max(worst, deepest);

@@ -27,6 +27,12 @@ enum GrainKind : std::uint8_t { Large = 0, Small = 1 };
 /// Walls, in the order of SimParams::wall.
 enum WallId { Cylinder = 0, PlateBottom = 1, PlateTop = 2 };
 
+/// Packed per-grain copies the pair pass reads (two cache lines per grain instead of
+/// eleven arrays), and the flat path's per-slot result (one 64-byte line per pair).
+struct alignas(32) PosRad { double x, y, z, r; };
+struct alignas(64) Motion { double vx, vy, vz, kind, wx, wy, wz, pad; };
+struct alignas(64) PairResult { double fx = 0, fy = 0, fz = 0, cx = 0, cy = 0, cz = 0; };
+
 /// Everything the engine needs; the Python config resolves its TOML into this.
 struct SimParams {
     double radius = 0.16;    ///< drum radius R [m]
@@ -80,6 +86,19 @@ struct Health {
     std::size_t outside = 0;          ///< grain centres outside the drum (the rule of Diagnostics::outside)
     std::int64_t firstOutside = -1;   ///< id of the first of them
     double maxOverlapSeen = 0.0;      ///< largest overlap since the last reset [m], every step
+};
+
+/// What `Simulation::checkKernelAgainstLaw()` compared (tests/test_kernel_law.py).
+struct KernelLawCheck {
+    std::string kernelIsa;                 ///< the kernel path that ran
+    std::size_t slots = 0;                 ///< slots of the half list compared
+    std::size_t pairSliding[3] = {0, 0, 0};   ///< touching pairs on the Coulomb cap, per pair kind
+    std::size_t pairSticking[3] = {0, 0, 0};  ///< touching pairs below it (viscous branch)
+    std::size_t pairTensile = 0;           ///< touching pairs with F_n < 0 before clipping
+    std::size_t wallSliding[3] = {0, 0, 0};   ///< grain–wall contacts on the cap, per wall
+    std::size_t wallSticking[3] = {0, 0, 0};
+    std::size_t mismatches = 0;            ///< slots and grains whose kernel result differs in a bit
+    std::string firstMismatch;
 };
 
 class Simulation {
@@ -141,6 +160,14 @@ public:
     std::vector<double> contacts();
     static constexpr int kContactColumns = 10;
 
+    /// Test hook: evaluates the forces with the run-time SIMD kernel, then again slot by slot
+    /// and grain by grain with the ContactLaw.h inlines (normalForce, regularizedCoulomb) and
+    /// a plain statement of the walls, in the kernel's summation order, and compares every
+    /// per-slot result and every grain's force and torque bit for bit (src/LawCheck.cpp).
+    /// The paper's law only (the spring–slider path calls ContactLaw.h itself). Leaves the
+    /// kernel's forces in place, as a force evaluation would.
+    KernelLawCheck checkKernelAgainstLaw();
+
     /// Forces the next step to rebuild (and re-sort) first.
     void requestRebuild() { rebuildPending_ = true; }
     /// State changed from outside (positions, velocities): recompute forces before stepping.
@@ -184,16 +211,13 @@ private:
     std::vector<std::int32_t> nbrStart_, nbr_, inStart_, inSlot_;
     int maxNbr_ = 16;  // row capacity while building
     // Packed copies of what the pair pass reads of a partner (two cache lines per grain
-    // instead of eleven arrays), refreshed before every force evaluation.
-    struct alignas(32) PosRad { double x, y, z, r; };
-    struct alignas(64) Motion { double vx, vy, vz, kind, wx, wy, wz, pad; };
+    // instead of eleven arrays), refreshed before every force evaluation (Kernel.h).
     std::vector<PosRad> packPos_;
     std::vector<Motion> packMot_;
     void packState();
     // Per-slot results of the pair pass: the force on the row grain and n × F_t.
     std::vector<Vec3> pairF_, pairC_;               // spring–slider path
     // flat (SIMD) path: one 64-byte line per slot, so pass B reads one line per pair
-    struct alignas(64) PairResult { double fx = 0, fy = 0, fz = 0, cx = 0, cy = 0, cz = 0; };
     std::vector<PairResult> pairBuf_;
     std::vector<std::int32_t> rowOf_;               // the row grain of each slot
     // spring–slider history: per slot (as seen from the row grain) and per grain per wall.
