@@ -87,11 +87,6 @@ public:
     double startForFilling(double f, double x0 = 0.0) const;
 
 private:
-    struct Branch;
-    Branch integrateBranch(double x0, double y0, int direction,
-                           const std::vector<double>& offsets) const;
-    void checkStart(double x0, double y0) const;
-
     double muI_, muW_, lambda_, a_, beta_;
     IntegratorOptions options_;
 };

@@ -2,8 +2,7 @@
 // A free-surface ODE dỹ/dx̃ = slope(x̃, ỹ) in the unit disc (reduced units x̃ = x/R), integrated
 // from a start point outward to the wall x̃² + ỹ² = 1: the machinery of LambdaModel.cpp
 // (Dormand–Prince 5(4) with dense output, crossing by bisection on the dense output) made
-// generic over the slope so that other surface models (InertialModel) share it. LambdaModel
-// keeps its own copy: this header is new and nothing in the Λ model depends on it.
+// generic over the slope, shared by every surface model (LambdaModel, InertialModel).
 //
 // Plain C++17, header-only (templates), no Python.
 #include <algorithm>
