@@ -20,6 +20,7 @@ DRUMDEM_KERNEL_TARGET void DRUMDEM_KERNEL_NAME(FlatArgs& a) {
         KN[k] = a.KN[k]; GN[k] = a.GN[k]; GT[k] = a.GT[k]; MU[k] = a.MU[k];
     }
     const SimParams& p = *a.params;
+    const walls::WallList& wallList = *a.walls;
     const ContactParams (*wallP)[2] = a.wallP;
     const PosRad* __restrict P = a.P;
     const Motion* __restrict M = a.M;
@@ -43,7 +44,7 @@ DRUMDEM_KERNEL_TARGET void DRUMDEM_KERNEL_NAME(FlatArgs& a) {
     for (std::size_t s = 0; s < nslot; ++s) {
         const std::int32_t i = ROW[s], j = NBR[s];
         double dz = P[j].z - P[i].z;
-        if constexpr (Periodic) dz = dz > halfL ? dz - L : (dz < -halfL ? dz + L : dz);
+        if constexpr (Periodic) dz = wrapPeriodic(dz, L, halfL);
         const double dx = P[j].x - P[i].x, dy = P[j].y - P[i].y;
         const double ri = P[i].r, rj = P[j].r, rs = ri + rj;
         const double d2 = dx * dx + dy * dy + dz * dz;
@@ -86,7 +87,7 @@ DRUMDEM_KERNEL_TARGET void DRUMDEM_KERNEL_NAME(FlatArgs& a) {
         Vec3 f(mi * gx, mi * gy, mi * gz);
         Vec3 t = Vec3::Zero();
         double deepest = 0.0;
-        walls::wallForces<false>(p, wallP, int(M[i].kind), pi, vi, wi, ri, nullptr, f, t, deepest);
+        walls::wallForces<false>(p, wallList, wallP, int(M[i].kind), pi, vi, wi, ri, nullptr, f, t, deepest);
         Vec3 c = Vec3::Zero();
         for (std::int32_t s = START[i]; s < START[i + 1]; ++s) {
             f += Vec3(PR[s].fx, PR[s].fy, PR[s].fz);

@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "drumdem/Simulation.h"
+#include "drumdem/Walls.h"
 
 namespace drumdem {
 
@@ -10,7 +11,7 @@ Health Simulation::health() const {
     Health h;
     h.maxOverlapSeen = maxOverlapSeen_;
     const std::size_t n = size();
-    const double R2 = p_.radius * p_.radius, L = p_.length;
+    const walls::WallList wl = walls::wallsOf(p_);
     auto fin = [](const std::vector<double>& a, std::size_t i) { return i >= a.size() || std::isfinite(a[i]); };
     for (std::size_t i = 0; i < n; ++i) {
         const bool ok = fin(x_, i) && fin(y_, i) && fin(z_, i) && fin(vx_, i) && fin(vy_, i) && fin(vz_, i) &&
@@ -20,8 +21,7 @@ Health Simulation::health() const {
             if (h.nonFinite++ == 0) h.firstNonFinite = id_[i];
             continue;
         }
-        const double rho2 = x_[i] * x_[i] + y_[i] * y_[i];
-        if ((p_.cylinder && rho2 > R2) || (p_.plates && (z_[i] < 0 || z_[i] > L))) {
+        if (walls::outsideAny(wl, Vec3(x_[i], y_[i], z_[i]))) {
             if (h.outside++ == 0) h.firstOutside = id_[i];
         }
     }

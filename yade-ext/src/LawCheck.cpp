@@ -41,7 +41,7 @@ KernelLawCheck Simulation::checkKernelAgainstLaw() {
     for (std::size_t s = 0; s < nbr_.size(); ++s) {
         const std::size_t i = std::size_t(rowOf_[s]), j = std::size_t(nbr_[s]);
         double dz = z_[j] - z_[i];
-        if (p_.periodic) dz = dz > halfL ? dz - L : (dz < -halfL ? dz + L : dz);
+        if (p_.periodic) dz = wrapPeriodic(dz, L, halfL);
         const double dx = x_[j] - x_[i], dy = y_[j] - y_[i];
         const double rs = r_[i] + r_[j], d2 = dx * dx + dy * dy + dz * dz;
         Vec3 fi = Vec3::Zero(), c = Vec3::Zero();

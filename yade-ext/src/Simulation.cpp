@@ -90,7 +90,7 @@ void Simulation::effectiveGammaT(double pair[3], double wall[3][2]) const {
         const double g = p_.grain[k].gammaT;
         pair[k] = (p_.slipCap && meffPair[k] > 0.0) ? cappedGammaT(g, meffPair[k], p_.dt) : g;
     }
-    for (int w = 0; w < 3; ++w)
+    for (int w = 0; w < kWalls; ++w)
         for (int k = 0; k < 2; ++k) {
             const double g = p_.wall[w].gammaT;
             wall[w][k] = (p_.slipCap && kindMass_[k] > 0.0) ? cappedGammaT(g, kindMass_[k], p_.dt) : g;
@@ -126,7 +126,7 @@ std::int64_t Simulation::addParticles(const std::vector<double>& xyz, const std:
         for (auto* v : {&wx_, &wy_, &wz_, &fx_, &fy_, &fz_, &tx_, &ty_, &tz_}) v->push_back(0.0);
         kind_.push_back(kind[a]);
         id_.push_back(nextId_++);
-        for (int w = 0; w < 3; ++w) xiWall_.push_back(Vec3::Zero());
+        for (int w = 0; w < kWalls; ++w) xiWall_.push_back(Vec3::Zero());
     }
     updateKindMass();
     rebuildPending_ = true;
@@ -194,10 +194,7 @@ std::size_t Simulation::insertRandom(const std::vector<double>& radius,
                         if (kx < 0 || kx >= nx) continue;
                         for (std::int32_t b : grid[(std::size_t(kz) * nx + ky) * nx + kx]) {
                             double ddz = pz[b] - z;
-                            if (p_.periodic) {
-                                if (ddz > halfL) ddz -= L;
-                                else if (ddz < -halfL) ddz += L;
-                            }
+                            if (p_.periodic) ddz = wrapPeriodic(ddz, L, halfL);
                             const double ddx = px[b] - x, ddy = py[b] - y;
                             const double lim = pr[b] + ri + gap;
                             if (ddx * ddx + ddy * ddy + ddz * ddz < lim * lim) { ok = false; break; }
@@ -275,7 +272,7 @@ void Simulation::permute(const std::vector<std::size_t>& order) {
     apply(id_);
     std::vector<Vec3> xw(xiWall_.size());
     for (std::size_t a = 0; a < order.size(); ++a)
-        for (int w = 0; w < 3; ++w) xw[3 * a + w] = xiWall_[3 * order[a] + w];
+        for (int w = 0; w < kWalls; ++w) xw[kWalls * a + w] = xiWall_[kWalls * order[a] + w];
     xiWall_.swap(xw);
 }
 
@@ -342,10 +339,7 @@ void Simulation::buildNeighbourList() {
                             const std::int32_t j = members[s];
                             if (std::size_t(j) <= i) continue;  // half list: each pair once
                             double ddz = z0_[j] - z0_[i];
-                            if (periodic) {
-                                if (ddz > halfL) ddz -= L;
-                                else if (ddz < -halfL) ddz += L;
-                            }
+                            if (periodic) ddz = wrapPeriodic(ddz, L, halfL);
                             const double ddx = x0_[j] - x0_[i], ddy = y0_[j] - y0_[i];
                             const double lim = r_[i] + r_[j] + skin;
                             if (ddx * ddx + ddy * ddy + ddz * ddz < lim * lim) {
@@ -459,7 +453,7 @@ bool Simulation::needRebuild() {
 void Simulation::wallTable(ContactParams wallP[3][2], double pairGammaT[3]) const {
     double pair[3], wall[3][2];
     effectiveGammaT(pair, wall);
-    for (int w = 0; w < 3; ++w)
+    for (int w = 0; w < kWalls; ++w)
         for (int k = 0; k < 2; ++k) {
             wallP[w][k] = p_.wall[w];
             wallP[w][k].gammaT = wall[w][k];
@@ -504,7 +498,9 @@ void Simulation::computeForcesFlat() {
     for (int k = 0; k < 3; ++k) {
         a.KN[k] = p_.grain[k].kn; a.GN[k] = p_.grain[k].gammaN; a.MU[k] = p_.grain[k].mu;
     }
+    const walls::WallList wl = walls::wallsOf(p_);
     a.params = &p_;
+    a.walls = &wl;
     a.wallP = wallP;
     a.P = packPos_.data();
     a.M = packMot_.data();
@@ -534,6 +530,7 @@ void Simulation::computeForcesImpl() {
     const ContactParams grainP[3] = {p_.grain[0], p_.grain[1], p_.grain[2]};
     ContactParams wallP[3][2];
     wallTable(wallP);
+    const walls::WallList wl = walls::wallsOf(p_);
     const PosRad* __restrict P = packPos_.data();
     const Motion* __restrict M = packMot_.data();
     const double* __restrict MASS = m_.data();
@@ -571,10 +568,7 @@ void Simulation::computeForcesImpl() {
             const std::int32_t j = NBR[s];
             const PosRad& pj = P[j];
             double dz = pj.z - pi.z();
-            if constexpr (Periodic) {
-                if (dz > halfL) dz -= L;
-                else if (dz < -halfL) dz += L;
-            }
+            if constexpr (Periodic) dz = wrapPeriodic(dz, L, halfL);
             const double dx = pj.x - pi.x(), dy = pj.y - pi.y();
             const double d2 = dx * dx + dy * dy + dz * dz;
             const double rj = pj.r, rs = ri + rj;
@@ -608,7 +602,7 @@ void Simulation::computeForcesImpl() {
             t += ri * c;
             deepest = std::max(deepest, delta);
         }
-        walls::wallForces<Slider>(p_, wallP, ki, pi, vi, wi, ri, Slider ? &XIW[3 * i] : nullptr, f, t, deepest);
+        walls::wallForces<Slider>(p_, wl, wallP, ki, pi, vi, wi, ri, Slider ? &XIW[kWalls * i] : nullptr, f, t, deepest);
         FX[i] = f.x(); FY[i] = f.y(); FZ[i] = f.z();
         TX[i] = t.x(); TY[i] = t.y(); TZ[i] = t.z();
         worst = std::max(worst, deepest);
@@ -719,8 +713,10 @@ Diagnostics Simulation::diagnostics() {
     d.rebuilds = rebuilds_;
     d.listEntries = nbr_.size();
     d.maxOverlapSeen = maxOverlapSeen_;
-    const double R = p_.radius, L = p_.length, halfL = 0.5 * L;
+    const double L = p_.length, halfL = 0.5 * L;
+    const walls::WallList wl = walls::wallsOf(p_);
     for (std::size_t i = 0; i < n; ++i) {
+        const Vec3 pi(x_[i], y_[i], z_[i]);
         const double v2 = vx_[i] * vx_[i] + vy_[i] * vy_[i] + vz_[i] * vz_[i];
         const double w2 = wx_[i] * wx_[i] + wy_[i] * wy_[i] + wz_[i] * wz_[i];
         d.translationalEnergy += 0.5 * m_[i] * v2;
@@ -729,15 +725,11 @@ Diagnostics Simulation::diagnostics() {
         d.momentum[0] += m_[i] * vx_[i];
         d.momentum[1] += m_[i] * vy_[i];
         d.momentum[2] += m_[i] * vz_[i];
-        const double rho2 = x_[i] * x_[i] + y_[i] * y_[i];
-        if ((p_.cylinder && rho2 > R * R) || (p_.plates && (z_[i] < 0 || z_[i] > L))) ++d.outside;
+        if (walls::outsideAny(wl, pi)) ++d.outside;
         for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) {
             const std::int32_t j = nbr_[s];
             double dz = z_[j] - z_[i];
-            if (p_.periodic) {
-                if (dz > halfL) dz -= L;
-                else if (dz < -halfL) dz += L;
-            }
+            if (p_.periodic) dz = wrapPeriodic(dz, L, halfL);
             const double dx = x_[j] - x_[i], dy = y_[j] - y_[i];
             const double rs = r_[i] + r_[j];
             const double d2 = dx * dx + dy * dy + dz * dz;
@@ -748,16 +740,13 @@ Diagnostics Simulation::diagnostics() {
                 ++d.grainContacts;
             }
         }
-        auto wall = [&](int w, double delta) {
-            if (delta <= 0) return;
-            d.elasticEnergy += 0.5 * p_.wall[w].kn * delta * delta;
+        for (const walls::Wall& w : wl) {
+            Vec3 nrm;
+            double delta;
+            if (!w.touches(pi, r_[i], nrm, delta)) continue;
+            d.elasticEnergy += 0.5 * p_.wall[w.index].kn * delta * delta;
             d.maxOverlap = std::max(d.maxOverlap, delta);
             ++d.wallContacts;
-        };
-        if (p_.cylinder) wall(Cylinder, std::sqrt(rho2) + r_[i] - R);
-        if (p_.plates) {
-            wall(PlateBottom, r_[i] - z_[i]);
-            wall(PlateTop, z_[i] + r_[i] - L);
         }
     }
     d.kineticEnergy = d.translationalEnergy + d.rotationalEnergy;
@@ -772,10 +761,7 @@ std::vector<std::int64_t> Simulation::contactPairs() {
         for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) {
             const std::int32_t j = nbr_[s];
             double dz = z_[j] - z_[i];
-            if (p_.periodic) {
-                if (dz > halfL) dz -= L;
-                else if (dz < -halfL) dz += L;
-            }
+            if (p_.periodic) dz = wrapPeriodic(dz, L, halfL);
             const double dx = x_[j] - x_[i], dy = y_[j] - y_[i];
             const double rs = r_[i] + r_[j];
             if (dx * dx + dy * dy + dz * dz < rs * rs) {
@@ -793,7 +779,8 @@ std::vector<double> Simulation::contacts() {
     double gtPair[3];
     ContactParams wallP[3][2];
     wallTable(wallP, gtPair);
-    const double L = p_.length, halfL = 0.5 * L, R = p_.radius, W = p_.omega;
+    const double L = p_.length, halfL = 0.5 * L, W = p_.omega;
+    const walls::WallList wl = walls::wallsOf(p_);
     auto emit = [&](double a, double b, double fn, const Vec3& ft, const Vec3& vt, bool sliding) {
         out.insert(out.end(), {a, b, fn, ft[0], ft[1], ft[2], vt[0], vt[1], vt[2], sliding ? 1.0 : 0.0});
     };
@@ -816,10 +803,7 @@ std::vector<double> Simulation::contacts() {
         for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) {
             const std::int32_t j = nbr_[s];
             double dz = z_[j] - z_[i];
-            if (p_.periodic) {
-                if (dz > halfL) dz -= L;
-                else if (dz < -halfL) dz += L;
-            }
+            if (p_.periodic) dz = wrapPeriodic(dz, L, halfL);
             const double dx = x_[j] - x_[i], dy = y_[j] - y_[i];
             const double rs = ri + r_[j], d2 = dx * dx + dy * dy + dz * dz;
             if (d2 >= rs * rs) continue;
@@ -836,23 +820,18 @@ std::vector<double> Simulation::contacts() {
                                 fn, vt, ft);
             emit(double(id_[i]), double(id_[j]), fn, ft, vt, sl);
         }
-        auto wall = [&](int w, const Vec3& nrm, double delta) {
-            if (delta <= 0) return;
+        for (const walls::Wall& wall : wl) {
+            Vec3 nrm;
+            double delta;
+            if (!wall.touches(pi, ri, nrm, delta)) continue;
+            const int w = wall.index;
             const Vec3 c = pi + (ri - delta) * nrm;
-            const Vec3 vrel = vi + (ri * wi).cross(nrm) - Vec3(-W * c.y(), W * c.x(), 0.0);
+            const Vec3 vrel = vi + (ri * wi).cross(nrm) - walls::Wall::velocity(c, W);
             double fn;
             Vec3 vt, ft;
             const bool sl = law(wallP[w][kind_[i] == Small ? 1 : 0], nrm, vrel, delta,
-                                slider ? &xiWall_[3 * i + w] : nullptr, fn, vt, ft);
+                                slider ? &xiWall_[kWalls * i + w] : nullptr, fn, vt, ft);
             emit(double(id_[i]), -1.0 - w, fn, ft, vt, sl);
-        };
-        if (p_.cylinder) {
-            const double rho = std::sqrt(pi.x() * pi.x() + pi.y() * pi.y());
-            if (rho > 0) wall(Cylinder, Vec3(pi.x() / rho, pi.y() / rho, 0.0), rho + ri - R);
-        }
-        if (p_.plates) {
-            wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
-            wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
         }
     }
     return out;
@@ -930,7 +909,7 @@ void Simulation::loadState(const std::map<std::string, std::vector<double>>& s) 
         if (!std::isfinite(e)) bad("'scalars' holds a non-finite value");
     if (sc0[2] < 0 || sc0[3] < 0 || sc0[4] != double(n) || sc0[6] < 1 || sc0[6] > 1e6)
         bad("'scalars' are inconsistent (steps, rebuilds, next id, row capacity)");
-    if (get("xi_wall").size() != 3 * 3 * n) bad("'xi_wall' has the wrong length");
+    if (get("xi_wall").size() != 3 * kWalls * n) bad("'xi_wall' has the wrong length");
     if (get("xi").size() % 3 != 0) bad("'xi' has the wrong length");
 
     x_ = get("x"); y_ = get("y"); z_ = get("z");

@@ -15,6 +15,7 @@
 
 #include "drumdem/ContactLaw.h"
 #include "drumdem/Simulation.h"
+#include "drumdem/Walls.h"
 
 namespace drumdem {
 namespace kernel {
@@ -27,6 +28,7 @@ struct FlatArgs {
     double L = 0, halfL = 0, gx = 0, gy = 0, gz = 0;
     double KN[3], GN[3], GT[3], MU[3];  // per pair kind, γ_t after the slip cap
     const SimParams* params = nullptr;
+    const walls::WallList* walls = nullptr;
     const ContactParams (*wallP)[2] = nullptr;
     const PosRad* P = nullptr;
     const Motion* M = nullptr;

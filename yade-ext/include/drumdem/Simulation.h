@@ -24,8 +24,10 @@ namespace drumdem {
 
 /// Grain kinds: the bidisperse mixture of SPEC §2.
 enum GrainKind : std::uint8_t { Large = 0, Small = 1 };
-/// Walls, in the order of SimParams::wall.
+/// Walls, in the order of SimParams::wall (their geometry: Walls.h).
 enum WallId { Cylinder = 0, PlateBottom = 1, PlateTop = 2 };
+/// Wall slots: entries of SimParams::wall and wall springs per grain (checkpoint `xi_wall`).
+constexpr int kWalls = 3;
 
 /// Packed per-grain copies the pair pass reads (two cache lines per grain instead of
 /// eleven arrays), and the flat path's per-slot result (one 64-byte line per pair).
@@ -44,7 +46,7 @@ struct SimParams {
     double gx = 0.0, gy = -9.81, gz = 0.0;  ///< gravity [m/s²]
     double density = 596.83;  ///< grain solid density ρ_s [kg/m³]
     ContactParams grain[3];   ///< pair kinds: 0 large–large, 1 large–small, 2 small–small
-    ContactParams wall[3];    ///< per wall: cylinder, plate z=0, plate z=L
+    ContactParams wall[kWalls];  ///< per wall: cylinder, plate z=0, plate z=L
     bool clip = true;         ///< normal force never attractive
     TangentialLaw tangential = TangentialLaw::RegularizedCoulomb;
     double dt = 2e-6;         ///< time step [s]
@@ -227,6 +229,12 @@ private:
     int ncx_ = 1, ncy_ = 1, ncz_ = 1;
     std::vector<std::int32_t> cellStart_;
 };
+
+/// The z separation of two grains in an axially periodic drum of period L: the nearest image
+/// (|dz| ≤ L/2), as every pair loop takes it.
+inline double wrapPeriodic(double dz, double L, double halfL) {
+    return dz > halfL ? dz - L : (dz < -halfL ? dz + L : dz);
+}
 
 /// Mass of a sphere [kg].
 inline double sphereMass(double density, double radius) {
