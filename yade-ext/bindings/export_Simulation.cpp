@@ -104,6 +104,8 @@ void export_Simulation(py::module_& m) {
                           if (v.size() != 3) throw std::invalid_argument("wall needs 3 walls (cylinder, plate z=0, plate z=L)");
                           std::copy(v.begin(), v.end(), p.wall);
                       }, "walls [cylinder, plate z=0, plate z=L]")
+        .def_readwrite("core_radius", &SimParams::coreRadius,
+                       "radius [m] of a coaxial inner cylinder turning with the drum (0: none)")
         .def_readwrite("clip", &SimParams::clip)
         .def_readwrite("tangential", &SimParams::tangential)
         .def_readwrite("dt", &SimParams::dt, "time step [s]")

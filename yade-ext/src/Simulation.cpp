@@ -27,6 +27,10 @@ void checkParams(const SimParams& p) {
     if (!(p.radius > 0)) fail("drum radius must be > 0");
     if (!(p.length > 0)) fail("drum length must be > 0");
     if (p.periodic && p.plates) fail("an axially periodic drum has no end plates");
+    if (!(p.coreRadius >= 0 && p.coreRadius < p.radius)) fail("core radius must be >= 0 and < the drum radius");
+    // the core shares the cylinder's wall spring, which the spring–slider law keeps per contact
+    if (p.coreRadius > 0 && p.tangential == TangentialLaw::SpringSlider)
+        fail("a core (core radius > 0) needs the regularized Coulomb law (it has no wall spring of its own)");
     if (!(p.dt > 0)) fail("dt must be > 0");
     if (!(p.skin >= 0)) fail("skin must be >= 0");
     if (!(p.density > 0)) fail("density must be > 0");
@@ -53,6 +57,7 @@ bool sameForces(const SimParams& a, const SimParams& b) {
         if (!sameContact(a.grain[k], b.grain[k]) || !sameContact(a.wall[k], b.wall[k])) return false;
     return a.radius == b.radius && a.length == b.length && a.omega == b.omega &&
            a.cylinder == b.cylinder && a.plates == b.plates && a.periodic == b.periodic &&
+           a.coreRadius == b.coreRadius &&
            a.gx == b.gx && a.gy == b.gy && a.gz == b.gz && a.density == b.density && a.clip == b.clip &&
            a.tangential == b.tangential && a.blockRotations == b.blockRotations &&
            a.slipCap == b.slipCap && (!a.slipCap || a.dt == b.dt);  // the cap depends on dt

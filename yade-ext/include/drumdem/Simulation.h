@@ -43,6 +43,11 @@ struct SimParams {
     bool cylinder = true;    ///< the cylinder wall is present
     bool plates = true;      ///< the two end plates z = 0 and z = L are present
     bool periodic = false;   ///< axially periodic along z with period L (no plates)
+    /// Radius [m] of a coaxial inner cylinder turning with the drum, the grains around it
+    /// (Walls.h `CylinderOutside`); 0 (default): none, and nothing about it is evaluated. It
+    /// takes the cylinder's contact constants (and so the paper's history-free law only: it
+    /// has no wall spring of its own for the spring–slider law).
+    double coreRadius = 0.0;
     double gx = 0.0, gy = -9.81, gz = 0.0;  ///< gravity [m/s²]
     double density = 596.83;  ///< grain solid density ρ_s [kg/m³]
     ContactParams grain[3];   ///< pair kinds: 0 large–large, 1 large–small, 2 small–small

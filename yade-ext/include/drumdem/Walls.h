@@ -24,6 +24,7 @@ enum class WallShape : unsigned char {
     CylinderInside,  ///< grains inside the cylinder x² + y² = a²
     PlaneBelow,      ///< grains above the plane z = a (the bottom end plate)
     PlaneAbove,      ///< grains below the plane z = a (the top end plate)
+    CylinderOutside, ///< grains outside the cylinder x² + y² = a² (a core; SimParams::coreRadius)
 };
 
 struct Wall {
@@ -54,6 +55,15 @@ struct Wall {
             n = Vec3(0, 0, 1);
             delta = p.z() + r - a;
             return true;
+        case WallShape::CylinderOutside: {
+            const double rho2 = p.x() * p.x() + p.y() * p.y();
+            const double lim = a + r;
+            if (!(rho2 < lim * lim && rho2 > 0.0)) return false;
+            const double rho = std::sqrt(rho2);
+            n = Vec3(-p.x() / rho, -p.y() / rho, 0.0);
+            delta = lim - rho;
+            return true;
+        }
         }
         return false;
     }
@@ -63,6 +73,7 @@ struct Wall {
         case WallShape::CylinderInside: return p.x() * p.x() + p.y() * p.y() > a * a;
         case WallShape::PlaneBelow: return p.z() < a;
         case WallShape::PlaneAbove: return p.z() > a;
+        case WallShape::CylinderOutside: return p.x() * p.x() + p.y() * p.y() < a * a;
         }
         return false;
     }
@@ -72,7 +83,7 @@ struct Wall {
 
 /// The drum's walls, in SimParams::wall order (only those present).
 struct WallList {
-    static constexpr int kMax = kWalls;  ///< the size of SimParams::wall and of the wall springs
+    static constexpr int kMax = kWalls + 1;  ///< the three of SimParams::wall, and the core
     Wall w[kMax];
     int n = 0;
     const Wall* begin() const { return w; }
@@ -86,6 +97,8 @@ inline WallList wallsOf(const SimParams& p) {
         l.w[l.n++] = Wall{WallShape::PlaneBelow, PlateBottom, 0.0};
         l.w[l.n++] = Wall{WallShape::PlaneAbove, PlateTop, p.length};
     }
+    // last, so the three walls' sums come first in the same order as without it
+    if (p.coreRadius > 0.0) l.w[l.n++] = Wall{WallShape::CylinderOutside, Cylinder, p.coreRadius};
     return l;
 }
 
