@@ -153,4 +153,11 @@ def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: 
 def machine() -> dict:
     from .protocol import code_version, machine_info
 
-    return dict(machine_info(), code=code_version())
+    info = dict(machine_info(), code=code_version())
+    try:
+        from . import _drumdem as E
+
+        info["native_build_isa"], info["native_kernel_isa"] = E.build_isa(), E.kernel_isa()
+    except (ImportError, AttributeError):
+        pass
+    return info
