@@ -17,12 +17,13 @@ from drumdem import _drumdem as E
 from drumdem.config import RunConfig
 
 
-def random_state(seed, *, periodic=False, clip=True, slip_cap=True, dt_factor=1.0, n=400):
+def random_state(seed, *, periodic=False, clip=True, slip_cap=True, dt_factor=1.0, n=400, core=0.0):
     cfg = RunConfig({"drum": {"periodic": periodic, "omega": 1.3}})
     p = cfg.sim_params(threads=1)
     d = cfg.d
     p.radius, p.length = 4 * d, 3 * d
     p.clip, p.slip_cap = clip, slip_cap
+    p.core_radius = core * p.radius
     p.dt *= dt_factor   # a large dt makes the slip cap bind (γ_t,used < γ_t); forces only, no step
     # three walls of different constants, so a mix-up between them shows
     walls = []
@@ -55,6 +56,7 @@ CASES = {
     "unclipped": {"clip": False},
     "periodic": {"periodic": True},
     "periodic_slipcap_binding": {"periodic": True, "dt_factor": 30.0},
+    "core": {"core": 0.3},   # the inner cylinder (Walls.h CylinderOutside), counted with the cylinder
 }
 
 

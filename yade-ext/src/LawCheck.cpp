@@ -111,6 +111,13 @@ KernelLawCheck Simulation::checkKernelAgainstLaw() {
             if (pi.z() < ri) wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
             if (pi.z() > L - ri) wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
         }
+        if (p_.coreRadius > 0.0) {  // the core: the cylinder's constants, grains outside it
+            const double rho2 = pi.x() * pi.x() + pi.y() * pi.y(), lim = p_.coreRadius + ri;
+            if (rho2 < lim * lim && rho2 > 0.0) {
+                const double rho = std::sqrt(rho2);
+                wall(Cylinder, Vec3(-pi.x() / rho, -pi.y() / rho, 0.0), lim - rho);
+            }
+        }
         Vec3 c = Vec3::Zero();
         for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) {
             f += refF[s];
