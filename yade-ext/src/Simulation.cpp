@@ -1,5 +1,8 @@
 #include "drumdem/Simulation.h"
 
+#include "drumdem/Kernel.h"
+#include "drumdem/Walls.h"
+
 #include <omp.h>
 
 #include <algorithm>
@@ -24,6 +27,10 @@ void checkParams(const SimParams& p) {
     if (!(p.radius > 0)) fail("drum radius must be > 0");
     if (!(p.length > 0)) fail("drum length must be > 0");
     if (p.periodic && p.plates) fail("an axially periodic drum has no end plates");
+    if (!(p.coreRadius >= 0 && p.coreRadius < p.radius)) fail("core radius must be >= 0 and < the drum radius");
+    // the core shares the cylinder's wall spring, which the spring–slider law keeps per contact
+    if (p.coreRadius > 0 && p.tangential == TangentialLaw::SpringSlider)
+        fail("a core (core radius > 0) needs the regularized Coulomb law (it has no wall spring of its own)");
     if (!(p.dt > 0)) fail("dt must be > 0");
     if (!(p.skin >= 0)) fail("skin must be >= 0");
     if (!(p.density > 0)) fail("density must be > 0");
@@ -50,6 +57,7 @@ bool sameForces(const SimParams& a, const SimParams& b) {
         if (!sameContact(a.grain[k], b.grain[k]) || !sameContact(a.wall[k], b.wall[k])) return false;
     return a.radius == b.radius && a.length == b.length && a.omega == b.omega &&
            a.cylinder == b.cylinder && a.plates == b.plates && a.periodic == b.periodic &&
+           a.coreRadius == b.coreRadius &&
            a.gx == b.gx && a.gy == b.gy && a.gz == b.gz && a.density == b.density && a.clip == b.clip &&
            a.tangential == b.tangential && a.blockRotations == b.blockRotations &&
            a.slipCap == b.slipCap && (!a.slipCap || a.dt == b.dt);  // the cap depends on dt
@@ -87,7 +95,7 @@ void Simulation::effectiveGammaT(double pair[3], double wall[3][2]) const {
         const double g = p_.grain[k].gammaT;
         pair[k] = (p_.slipCap && meffPair[k] > 0.0) ? cappedGammaT(g, meffPair[k], p_.dt) : g;
     }
-    for (int w = 0; w < 3; ++w)
+    for (int w = 0; w < kWalls; ++w)
         for (int k = 0; k < 2; ++k) {
             const double g = p_.wall[w].gammaT;
             wall[w][k] = (p_.slipCap && kindMass_[k] > 0.0) ? cappedGammaT(g, kindMass_[k], p_.dt) : g;
@@ -123,7 +131,7 @@ std::int64_t Simulation::addParticles(const std::vector<double>& xyz, const std:
         for (auto* v : {&wx_, &wy_, &wz_, &fx_, &fy_, &fz_, &tx_, &ty_, &tz_}) v->push_back(0.0);
         kind_.push_back(kind[a]);
         id_.push_back(nextId_++);
-        for (int w = 0; w < 3; ++w) xiWall_.push_back(Vec3::Zero());
+        for (int w = 0; w < kWalls; ++w) xiWall_.push_back(Vec3::Zero());
     }
     updateKindMass();
     rebuildPending_ = true;
@@ -191,10 +199,7 @@ std::size_t Simulation::insertRandom(const std::vector<double>& radius,
                         if (kx < 0 || kx >= nx) continue;
                         for (std::int32_t b : grid[(std::size_t(kz) * nx + ky) * nx + kx]) {
                             double ddz = pz[b] - z;
-                            if (p_.periodic) {
-                                if (ddz > halfL) ddz -= L;
-                                else if (ddz < -halfL) ddz += L;
-                            }
+                            if (p_.periodic) ddz = wrapPeriodic(ddz, L, halfL);
                             const double ddx = px[b] - x, ddy = py[b] - y;
                             const double lim = pr[b] + ri + gap;
                             if (ddx * ddx + ddy * ddy + ddz * ddz < lim * lim) { ok = false; break; }
@@ -272,7 +277,7 @@ void Simulation::permute(const std::vector<std::size_t>& order) {
     apply(id_);
     std::vector<Vec3> xw(xiWall_.size());
     for (std::size_t a = 0; a < order.size(); ++a)
-        for (int w = 0; w < 3; ++w) xw[3 * a + w] = xiWall_[3 * order[a] + w];
+        for (int w = 0; w < kWalls; ++w) xw[kWalls * a + w] = xiWall_[kWalls * order[a] + w];
     xiWall_.swap(xw);
 }
 
@@ -339,10 +344,7 @@ void Simulation::buildNeighbourList() {
                             const std::int32_t j = members[s];
                             if (std::size_t(j) <= i) continue;  // half list: each pair once
                             double ddz = z0_[j] - z0_[i];
-                            if (periodic) {
-                                if (ddz > halfL) ddz -= L;
-                                else if (ddz < -halfL) ddz += L;
-                            }
+                            if (periodic) ddz = wrapPeriodic(ddz, L, halfL);
                             const double ddx = x0_[j] - x0_[i], ddy = y0_[j] - y0_[i];
                             const double lim = r_[i] + r_[j] + skin;
                             if (ddx * ddx + ddy * ddy + ddz * ddz < lim * lim) {
@@ -452,57 +454,11 @@ bool Simulation::needRebuild() {
 // ------------------------------------------------------------------------------------
 // Forces (SPEC §3, §4). Each grain gathers its own contacts from the full list.
 
-namespace {
-
-// Grain i against the analytic walls (SPEC §4): bodies of infinite mass and radius moving
-// rigidly at Ω ẑ × c, under the same law as a grain pair. Adds to f and t; xiw holds the
-// grain's three wall springs (spring–slider only; reset when a contact opens).
-// wallP[w][k]: the constants of wall w for a grain of kind k (γ_t after the slip cap).
-template <bool Slider>
-inline void wallForces(const SimParams& p, const ContactParams (*wallP)[2], int kind, const Vec3& pi,
-                       const Vec3& vi, const Vec3& wi, double ri, Vec3* xiw, Vec3& f, Vec3& t,
-                       double& deepest) {
-    const double W = p.omega, R = p.radius, L = p.length, dt = p.dt;
-    const bool clip = p.clip;
-    auto wall = [&](int w, const Vec3& nrm, double delta) {
-        const Vec3 c = pi + (ri - delta) * nrm;  // the wall's material point
-        const Vec3 vw(-W * c.y(), W * c.x(), 0.0);
-        const Vec3 vrel = vi + (ri * wi).cross(nrm) - vw;
-        const double vn = vrel.dot(nrm);
-        const ContactParams& cp = wallP[w][kind];
-        const double fn = normalForce(cp, delta, vn, clip);
-        const Vec3 vt = vrel - vn * nrm;
-        Vec3 ft;
-        if constexpr (Slider) ft = springSlider(cp, nrm, vt, fn, dt, xiw[w]);
-        else ft = regularizedCoulomb(cp, vt, fn);
-        f += -fn * nrm + ft;
-        t += ri * nrm.cross(ft);
-        deepest = std::max(deepest, delta);
-    };
-    if (p.cylinder) {
-        const double rho2 = pi.x() * pi.x() + pi.y() * pi.y();
-        const double lim = R - ri;
-        if (rho2 > lim * lim && rho2 > 0.0) {
-            const double rho = std::sqrt(rho2);
-            wall(Cylinder, Vec3(pi.x() / rho, pi.y() / rho, 0.0), rho - lim);
-        } else if constexpr (Slider) {
-            xiw[Cylinder].setZero();
-        }
-    }
-    if (p.plates) {
-        if (pi.z() < ri) wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
-        else if constexpr (Slider) xiw[PlateBottom].setZero();
-        if (pi.z() > L - ri) wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
-        else if constexpr (Slider) xiw[PlateTop].setZero();
-    }
-}
-
-}  // namespace
 
 void Simulation::wallTable(ContactParams wallP[3][2], double pairGammaT[3]) const {
     double pair[3], wall[3][2];
     effectiveGammaT(pair, wall);
-    for (int w = 0; w < 3; ++w)
+    for (int w = 0; w < kWalls; ++w)
         for (int k = 0; k < 2; ++k) {
             wallP[w][k] = p_.wall[w];
             wallP[w][k].gammaT = wall[w][k];
@@ -529,107 +485,41 @@ void Simulation::computeForces(bool packed) {
     else p_.periodic ? computeForcesFlat<true>() : computeForcesFlat<false>();
 }
 
-// The paper's (history-free) law, written for SIMD: pass A evaluates every slot of the
-// half list as one flat, branch-free loop (gathers of both grains, contact and sliding
-// decided by masks), storing the force on the row grain and n × F_t per slot; pass B gives
-// each grain gravity, its walls, its own slots (+) and its incoming slots (−), in a fixed
-// order. Pass A touches ~1.8 slots per contact but runs eight lanes at a time.
+// The paper's (history-free) law, written for SIMD: the kernel (src/ForcesFlat.inc) is
+// compiled once per ISA and the fastest one this CPU runs is called (Kernel.h).
 template <bool Periodic>
 void Simulation::computeForcesFlat() {
-    const std::size_t n = size();
-    const std::size_t nslot = nbr_.size();
-    const bool clip = p_.clip;
-    const double L = p_.length, halfL = 0.5 * L;
-    const double gx = p_.gx, gy = p_.gy, gz = p_.gz;
-    double KN[3], GN[3], GT[3], MU[3];
+    kernel::FlatArgs a;
+    a.n = size();
+    a.nslot = nbr_.size();
+    a.threads = p_.threads;
+    a.periodic = Periodic;
+    a.clip = p_.clip;
+    a.L = p_.length;
+    a.halfL = 0.5 * a.L;
+    a.gx = p_.gx; a.gy = p_.gy; a.gz = p_.gz;
     ContactParams wallP[3][2];
-    wallTable(wallP, GT);
+    wallTable(wallP, a.GT);
     for (int k = 0; k < 3; ++k) {
-        KN[k] = p_.grain[k].kn; GN[k] = p_.grain[k].gammaN; MU[k] = p_.grain[k].mu;
+        a.KN[k] = p_.grain[k].kn; a.GN[k] = p_.grain[k].gammaN; a.MU[k] = p_.grain[k].mu;
     }
-    const PosRad* __restrict P = packPos_.data();
-    const Motion* __restrict M = packMot_.data();
-    const std::int32_t* __restrict ROW = rowOf_.data();
-    const std::int32_t* __restrict NBR = nbr_.data();
-    const std::int32_t* __restrict START = nbrStart_.data();
-    const std::int32_t* __restrict INSTART = inStart_.data();
-    const std::int32_t* __restrict INSLOT = inSlot_.data();
-    const double* __restrict MASS = m_.data();
-    PairResult* __restrict PR = pairBuf_.data();
-    double* __restrict FX = fx_.data();
-    double* __restrict FY = fy_.data();
-    double* __restrict FZ = fz_.data();
-    double* __restrict TX = tx_.data();
-    double* __restrict TY = ty_.data();
-    double* __restrict TZ = tz_.data();
-    double worst = 0.0, worstPairs = 0.0;
-#pragma omp parallel num_threads(p_.threads) reduction(max : worst)
-    {
-#pragma omp for simd schedule(static) reduction(max : worstPairs)
-    for (std::size_t s = 0; s < nslot; ++s) {
-        const std::int32_t i = ROW[s], j = NBR[s];
-        double dz = P[j].z - P[i].z;
-        if constexpr (Periodic) dz = dz > halfL ? dz - L : (dz < -halfL ? dz + L : dz);
-        const double dx = P[j].x - P[i].x, dy = P[j].y - P[i].y;
-        const double ri = P[i].r, rj = P[j].r, rs = ri + rj;
-        const double d2 = dx * dx + dy * dy + dz * dz;
-        const bool touch = d2 < rs * rs;
-        const double dist = std::sqrt(d2);
-        const double inv = 1.0 / dist;
-        const double nx = dx * inv, ny = dy * inv, nz = dz * inv;
-        const double delta = rs - dist;
-        // vrel = (v_i − v_j) + (r_i ω_i + r_j ω_j) × n
-        const double ox = ri * M[i].wx + rj * M[j].wx, oy = ri * M[i].wy + rj * M[j].wy,
-                     oz = ri * M[i].wz + rj * M[j].wz;
-        const double ux = (M[i].vx - M[j].vx) + (oy * nz - oz * ny);
-        const double uy = (M[i].vy - M[j].vy) + (oz * nx - ox * nz);
-        const double uz = (M[i].vz - M[j].vz) + (ox * ny - oy * nx);
-        const double vn = ux * nx + uy * ny + uz * nz;
-        const int pk = int(M[i].kind) + int(M[j].kind);
-        double fn = KN[pk] * delta + GN[pk] * vn;                    // normalForce
-        fn = (clip && fn < 0.0) ? 0.0 : fn;
-        const double tx = ux - vn * nx, ty = uy - vn * ny, tz = uz - vn * nz;
-        const double vt2 = tx * tx + ty * ty + tz * tz;
-        const double cap = MU[pk] * (fn > 0.0 ? fn : 0.0);          // regularizedCoulomb
-        const bool sliding = GT[pk] * GT[pk] * vt2 > cap * cap;
-        const double scale = sliding ? cap / std::sqrt(vt2) : GT[pk];
-        const double fx = -fn * nx - scale * tx, fy = -fn * ny - scale * ty, fz = -fn * nz - scale * tz;
-        const double ftx = -scale * tx, fty = -scale * ty, ftz = -scale * tz;
-        PR[s].fx = touch ? fx : 0.0;
-        PR[s].fy = touch ? fy : 0.0;
-        PR[s].fz = touch ? fz : 0.0;
-        PR[s].cx = touch ? ny * ftz - nz * fty : 0.0;
-        PR[s].cy = touch ? nz * ftx - nx * ftz : 0.0;
-        PR[s].cz = touch ? nx * fty - ny * ftx : 0.0;
-        worstPairs = std::max(worstPairs, touch ? delta : 0.0);
-    }
-#pragma omp for schedule(static)
-    for (std::size_t i = 0; i < n; ++i) {
-        const Vec3 pi(P[i].x, P[i].y, P[i].z);
-        const Vec3 vi(M[i].vx, M[i].vy, M[i].vz);
-        const Vec3 wi(M[i].wx, M[i].wy, M[i].wz);
-        const double ri = P[i].r, mi = MASS[i];
-        Vec3 f(mi * gx, mi * gy, mi * gz);
-        Vec3 t = Vec3::Zero();
-        double deepest = 0.0;
-        wallForces<false>(p_, wallP, int(M[i].kind), pi, vi, wi, ri, nullptr, f, t, deepest);
-        Vec3 c = Vec3::Zero();
-        for (std::int32_t s = START[i]; s < START[i + 1]; ++s) {
-            f += Vec3(PR[s].fx, PR[s].fy, PR[s].fz);
-            c += Vec3(PR[s].cx, PR[s].cy, PR[s].cz);
-        }
-        for (std::int32_t q = INSTART[i]; q < INSTART[i + 1]; ++q) {
-            const PairResult& r = PR[INSLOT[q]];
-            f -= Vec3(r.fx, r.fy, r.fz);
-            c += Vec3(r.cx, r.cy, r.cz);
-        }
-        t += ri * c;
-        FX[i] = f.x(); FY[i] = f.y(); FZ[i] = f.z();
-        TX[i] = t.x(); TY[i] = t.y(); TZ[i] = t.z();
-        worst = std::max(worst, deepest);
-    }
-    }
-    maxOverlapSeen_ = std::max({maxOverlapSeen_, worst, worstPairs});
+    const walls::WallList wl = walls::wallsOf(p_);
+    a.params = &p_;
+    a.walls = &wl;
+    a.wallP = wallP;
+    a.P = packPos_.data();
+    a.M = packMot_.data();
+    a.ROW = rowOf_.data();
+    a.NBR = nbr_.data();
+    a.START = nbrStart_.data();
+    a.INSTART = inStart_.data();
+    a.INSLOT = inSlot_.data();
+    a.MASS = m_.data();
+    a.PR = pairBuf_.data();
+    a.FX = fx_.data(); a.FY = fy_.data(); a.FZ = fz_.data();
+    a.TX = tx_.data(); a.TY = ty_.data(); a.TZ = tz_.data();
+    kernel::flatKernel()(a);
+    maxOverlapSeen_ = std::max({maxOverlapSeen_, a.worstWalls, a.worstPairs});
 }
 
 // The hot loop. Everything it reads is copied to locals or read through restrict pointers
@@ -645,6 +535,7 @@ void Simulation::computeForcesImpl() {
     const ContactParams grainP[3] = {p_.grain[0], p_.grain[1], p_.grain[2]};
     ContactParams wallP[3][2];
     wallTable(wallP);
+    const walls::WallList wl = walls::wallsOf(p_);
     const PosRad* __restrict P = packPos_.data();
     const Motion* __restrict M = packMot_.data();
     const double* __restrict MASS = m_.data();
@@ -682,10 +573,7 @@ void Simulation::computeForcesImpl() {
             const std::int32_t j = NBR[s];
             const PosRad& pj = P[j];
             double dz = pj.z - pi.z();
-            if constexpr (Periodic) {
-                if (dz > halfL) dz -= L;
-                else if (dz < -halfL) dz += L;
-            }
+            if constexpr (Periodic) dz = wrapPeriodic(dz, L, halfL);
             const double dx = pj.x - pi.x(), dy = pj.y - pi.y();
             const double d2 = dx * dx + dy * dy + dz * dz;
             const double rj = pj.r, rs = ri + rj;
@@ -719,7 +607,7 @@ void Simulation::computeForcesImpl() {
             t += ri * c;
             deepest = std::max(deepest, delta);
         }
-        wallForces<Slider>(p_, wallP, ki, pi, vi, wi, ri, Slider ? &XIW[3 * i] : nullptr, f, t, deepest);
+        walls::wallForces<Slider>(p_, wl, wallP, ki, pi, vi, wi, ri, Slider ? &XIW[kWalls * i] : nullptr, f, t, deepest);
         FX[i] = f.x(); FY[i] = f.y(); FZ[i] = f.z();
         TX[i] = t.x(); TY[i] = t.y(); TZ[i] = t.z();
         worst = std::max(worst, deepest);
@@ -830,8 +718,10 @@ Diagnostics Simulation::diagnostics() {
     d.rebuilds = rebuilds_;
     d.listEntries = nbr_.size();
     d.maxOverlapSeen = maxOverlapSeen_;
-    const double R = p_.radius, L = p_.length, halfL = 0.5 * L;
+    const double L = p_.length, halfL = 0.5 * L;
+    const walls::WallList wl = walls::wallsOf(p_);
     for (std::size_t i = 0; i < n; ++i) {
+        const Vec3 pi(x_[i], y_[i], z_[i]);
         const double v2 = vx_[i] * vx_[i] + vy_[i] * vy_[i] + vz_[i] * vz_[i];
         const double w2 = wx_[i] * wx_[i] + wy_[i] * wy_[i] + wz_[i] * wz_[i];
         d.translationalEnergy += 0.5 * m_[i] * v2;
@@ -840,15 +730,11 @@ Diagnostics Simulation::diagnostics() {
         d.momentum[0] += m_[i] * vx_[i];
         d.momentum[1] += m_[i] * vy_[i];
         d.momentum[2] += m_[i] * vz_[i];
-        const double rho2 = x_[i] * x_[i] + y_[i] * y_[i];
-        if ((p_.cylinder && rho2 > R * R) || (p_.plates && (z_[i] < 0 || z_[i] > L))) ++d.outside;
+        if (walls::outsideAny(wl, pi)) ++d.outside;
         for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) {
             const std::int32_t j = nbr_[s];
             double dz = z_[j] - z_[i];
-            if (p_.periodic) {
-                if (dz > halfL) dz -= L;
-                else if (dz < -halfL) dz += L;
-            }
+            if (p_.periodic) dz = wrapPeriodic(dz, L, halfL);
             const double dx = x_[j] - x_[i], dy = y_[j] - y_[i];
             const double rs = r_[i] + r_[j];
             const double d2 = dx * dx + dy * dy + dz * dz;
@@ -859,16 +745,13 @@ Diagnostics Simulation::diagnostics() {
                 ++d.grainContacts;
             }
         }
-        auto wall = [&](int w, double delta) {
-            if (delta <= 0) return;
-            d.elasticEnergy += 0.5 * p_.wall[w].kn * delta * delta;
+        for (const walls::Wall& w : wl) {
+            Vec3 nrm;
+            double delta;
+            if (!w.touches(pi, r_[i], nrm, delta)) continue;
+            d.elasticEnergy += 0.5 * p_.wall[w.index].kn * delta * delta;
             d.maxOverlap = std::max(d.maxOverlap, delta);
             ++d.wallContacts;
-        };
-        if (p_.cylinder) wall(Cylinder, std::sqrt(rho2) + r_[i] - R);
-        if (p_.plates) {
-            wall(PlateBottom, r_[i] - z_[i]);
-            wall(PlateTop, z_[i] + r_[i] - L);
         }
     }
     d.kineticEnergy = d.translationalEnergy + d.rotationalEnergy;
@@ -883,10 +766,7 @@ std::vector<std::int64_t> Simulation::contactPairs() {
         for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) {
             const std::int32_t j = nbr_[s];
             double dz = z_[j] - z_[i];
-            if (p_.periodic) {
-                if (dz > halfL) dz -= L;
-                else if (dz < -halfL) dz += L;
-            }
+            if (p_.periodic) dz = wrapPeriodic(dz, L, halfL);
             const double dx = x_[j] - x_[i], dy = y_[j] - y_[i];
             const double rs = r_[i] + r_[j];
             if (dx * dx + dy * dy + dz * dz < rs * rs) {
@@ -904,7 +784,8 @@ std::vector<double> Simulation::contacts() {
     double gtPair[3];
     ContactParams wallP[3][2];
     wallTable(wallP, gtPair);
-    const double L = p_.length, halfL = 0.5 * L, R = p_.radius, W = p_.omega;
+    const double L = p_.length, halfL = 0.5 * L, W = p_.omega;
+    const walls::WallList wl = walls::wallsOf(p_);
     auto emit = [&](double a, double b, double fn, const Vec3& ft, const Vec3& vt, bool sliding) {
         out.insert(out.end(), {a, b, fn, ft[0], ft[1], ft[2], vt[0], vt[1], vt[2], sliding ? 1.0 : 0.0});
     };
@@ -927,10 +808,7 @@ std::vector<double> Simulation::contacts() {
         for (std::int32_t s = nbrStart_[i]; s < nbrStart_[i + 1]; ++s) {
             const std::int32_t j = nbr_[s];
             double dz = z_[j] - z_[i];
-            if (p_.periodic) {
-                if (dz > halfL) dz -= L;
-                else if (dz < -halfL) dz += L;
-            }
+            if (p_.periodic) dz = wrapPeriodic(dz, L, halfL);
             const double dx = x_[j] - x_[i], dy = y_[j] - y_[i];
             const double rs = ri + r_[j], d2 = dx * dx + dy * dy + dz * dz;
             if (d2 >= rs * rs) continue;
@@ -947,23 +825,18 @@ std::vector<double> Simulation::contacts() {
                                 fn, vt, ft);
             emit(double(id_[i]), double(id_[j]), fn, ft, vt, sl);
         }
-        auto wall = [&](int w, const Vec3& nrm, double delta) {
-            if (delta <= 0) return;
+        for (const walls::Wall& wall : wl) {
+            Vec3 nrm;
+            double delta;
+            if (!wall.touches(pi, ri, nrm, delta)) continue;
+            const int w = wall.index;
             const Vec3 c = pi + (ri - delta) * nrm;
-            const Vec3 vrel = vi + (ri * wi).cross(nrm) - Vec3(-W * c.y(), W * c.x(), 0.0);
+            const Vec3 vrel = vi + (ri * wi).cross(nrm) - walls::Wall::velocity(c, W);
             double fn;
             Vec3 vt, ft;
             const bool sl = law(wallP[w][kind_[i] == Small ? 1 : 0], nrm, vrel, delta,
-                                slider ? &xiWall_[3 * i + w] : nullptr, fn, vt, ft);
+                                slider ? &xiWall_[kWalls * i + w] : nullptr, fn, vt, ft);
             emit(double(id_[i]), -1.0 - w, fn, ft, vt, sl);
-        };
-        if (p_.cylinder) {
-            const double rho = std::sqrt(pi.x() * pi.x() + pi.y() * pi.y());
-            if (rho > 0) wall(Cylinder, Vec3(pi.x() / rho, pi.y() / rho, 0.0), rho + ri - R);
-        }
-        if (p_.plates) {
-            wall(PlateBottom, Vec3(0, 0, -1), ri - pi.z());
-            wall(PlateTop, Vec3(0, 0, 1), pi.z() + ri - L);
         }
     }
     return out;
@@ -1041,7 +914,7 @@ void Simulation::loadState(const std::map<std::string, std::vector<double>>& s) 
         if (!std::isfinite(e)) bad("'scalars' holds a non-finite value");
     if (sc0[2] < 0 || sc0[3] < 0 || sc0[4] != double(n) || sc0[6] < 1 || sc0[6] > 1e6)
         bad("'scalars' are inconsistent (steps, rebuilds, next id, row capacity)");
-    if (get("xi_wall").size() != 3 * 3 * n) bad("'xi_wall' has the wrong length");
+    if (get("xi_wall").size() != 3 * kWalls * n) bad("'xi_wall' has the wrong length");
     if (get("xi").size() % 3 != 0) bad("'xi' has the wrong length");
 
     x_ = get("x"); y_ = get("y"); z_ = get("z");

@@ -24,8 +24,16 @@ namespace drumdem {
 
 /// Grain kinds: the bidisperse mixture of SPEC §2.
 enum GrainKind : std::uint8_t { Large = 0, Small = 1 };
-/// Walls, in the order of SimParams::wall.
+/// Walls, in the order of SimParams::wall (their geometry: Walls.h).
 enum WallId { Cylinder = 0, PlateBottom = 1, PlateTop = 2 };
+/// Wall slots: entries of SimParams::wall and wall springs per grain (checkpoint `xi_wall`).
+constexpr int kWalls = 3;
+
+/// Packed per-grain copies the pair pass reads (two cache lines per grain instead of
+/// eleven arrays), and the flat path's per-slot result (one 64-byte line per pair).
+struct alignas(32) PosRad { double x, y, z, r; };
+struct alignas(64) Motion { double vx, vy, vz, kind, wx, wy, wz, pad; };
+struct alignas(64) PairResult { double fx = 0, fy = 0, fz = 0, cx = 0, cy = 0, cz = 0; };
 
 /// Everything the engine needs; the Python config resolves its TOML into this.
 struct SimParams {
@@ -35,10 +43,15 @@ struct SimParams {
     bool cylinder = true;    ///< the cylinder wall is present
     bool plates = true;      ///< the two end plates z = 0 and z = L are present
     bool periodic = false;   ///< axially periodic along z with period L (no plates)
+    /// Radius [m] of a coaxial inner cylinder turning with the drum, the grains around it
+    /// (Walls.h `CylinderOutside`); 0 (default): none, and nothing about it is evaluated. It
+    /// takes the cylinder's contact constants (and so the paper's history-free law only: it
+    /// has no wall spring of its own for the spring–slider law).
+    double coreRadius = 0.0;
     double gx = 0.0, gy = -9.81, gz = 0.0;  ///< gravity [m/s²]
     double density = 596.83;  ///< grain solid density ρ_s [kg/m³]
     ContactParams grain[3];   ///< pair kinds: 0 large–large, 1 large–small, 2 small–small
-    ContactParams wall[3];    ///< per wall: cylinder, plate z=0, plate z=L
+    ContactParams wall[kWalls];  ///< per wall: cylinder, plate z=0, plate z=L
     bool clip = true;         ///< normal force never attractive
     TangentialLaw tangential = TangentialLaw::RegularizedCoulomb;
     double dt = 2e-6;         ///< time step [s]
@@ -80,6 +93,19 @@ struct Health {
     std::size_t outside = 0;          ///< grain centres outside the drum (the rule of Diagnostics::outside)
     std::int64_t firstOutside = -1;   ///< id of the first of them
     double maxOverlapSeen = 0.0;      ///< largest overlap since the last reset [m], every step
+};
+
+/// What `Simulation::checkKernelAgainstLaw()` compared (tests/test_kernel_law.py).
+struct KernelLawCheck {
+    std::string kernelIsa;                 ///< the kernel path that ran
+    std::size_t slots = 0;                 ///< slots of the half list compared
+    std::size_t pairSliding[3] = {0, 0, 0};   ///< touching pairs on the Coulomb cap, per pair kind
+    std::size_t pairSticking[3] = {0, 0, 0};  ///< touching pairs below it (viscous branch)
+    std::size_t pairTensile = 0;           ///< touching pairs with F_n < 0 before clipping
+    std::size_t wallSliding[3] = {0, 0, 0};   ///< grain–wall contacts on the cap, per wall
+    std::size_t wallSticking[3] = {0, 0, 0};
+    std::size_t mismatches = 0;            ///< slots and grains whose kernel result differs in a bit
+    std::string firstMismatch;
 };
 
 class Simulation {
@@ -141,6 +167,14 @@ public:
     std::vector<double> contacts();
     static constexpr int kContactColumns = 10;
 
+    /// Test hook: evaluates the forces with the run-time SIMD kernel, then again slot by slot
+    /// and grain by grain with the ContactLaw.h inlines (normalForce, regularizedCoulomb) and
+    /// a plain statement of the walls, in the kernel's summation order, and compares every
+    /// per-slot result and every grain's force and torque bit for bit (src/LawCheck.cpp).
+    /// The paper's law only (the spring–slider path calls ContactLaw.h itself). Leaves the
+    /// kernel's forces in place, as a force evaluation would.
+    KernelLawCheck checkKernelAgainstLaw();
+
     /// Forces the next step to rebuild (and re-sort) first.
     void requestRebuild() { rebuildPending_ = true; }
     /// State changed from outside (positions, velocities): recompute forces before stepping.
@@ -184,16 +218,13 @@ private:
     std::vector<std::int32_t> nbrStart_, nbr_, inStart_, inSlot_;
     int maxNbr_ = 16;  // row capacity while building
     // Packed copies of what the pair pass reads of a partner (two cache lines per grain
-    // instead of eleven arrays), refreshed before every force evaluation.
-    struct alignas(32) PosRad { double x, y, z, r; };
-    struct alignas(64) Motion { double vx, vy, vz, kind, wx, wy, wz, pad; };
+    // instead of eleven arrays), refreshed before every force evaluation (Kernel.h).
     std::vector<PosRad> packPos_;
     std::vector<Motion> packMot_;
     void packState();
     // Per-slot results of the pair pass: the force on the row grain and n × F_t.
     std::vector<Vec3> pairF_, pairC_;               // spring–slider path
     // flat (SIMD) path: one 64-byte line per slot, so pass B reads one line per pair
-    struct alignas(64) PairResult { double fx = 0, fy = 0, fz = 0, cx = 0, cy = 0, cz = 0; };
     std::vector<PairResult> pairBuf_;
     std::vector<std::int32_t> rowOf_;               // the row grain of each slot
     // spring–slider history: per slot (as seen from the row grain) and per grain per wall.
@@ -203,6 +234,12 @@ private:
     int ncx_ = 1, ncy_ = 1, ncz_ = 1;
     std::vector<std::int32_t> cellStart_;
 };
+
+/// The z separation of two grains in an axially periodic drum of period L: the nearest image
+/// (|dz| ≤ L/2), as every pair loop takes it.
+inline double wrapPeriodic(double dz, double L, double halfL) {
+    return dz > halfL ? dz - L : (dz < -halfL ? dz + L : dz);
+}
 
 /// Mass of a sphere [kg].
 inline double sphereMass(double density, double radius) {
