@@ -17,7 +17,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +31,42 @@ CACHE = Path(__file__).resolve().parents[2] / "build" / "bench-cache"
 DT = 5e-6
 
 
-def case_config(L_over_d=10.0, stiffness=1.0, n_target=None) -> RunConfig:
-    raw = {"run": {"name": "bench", "seed": 7},
-           "drum": {"R_over_d": 20.0, "L_over_d": L_over_d, "omega": 0.4},
+@dataclass(frozen=True)
+class Case:
+    """A bench case: a half-filled drum R × L (in grain diameters) turning at Ω [rad/s],
+    timed at stiffness factor s with time step dt (0: the config's automatic dt,
+    t_c,min/50). The paper's constants otherwise (frictional plates, μ = 0.3)."""
+    name: str = "bench"
+    R_over_d: float = 20.0
+    L_over_d: float = 10.0
+    omega: float = 0.4
+    stiffness: float = 1.0
+    dt: float = DT
+
+    def config(self, stiffness=None, n_target=None) -> RunConfig:
+        return case_config(self.L_over_d, self.stiffness if stiffness is None else stiffness, n_target,
+                           R_over_d=self.R_over_d, omega=self.omega, name=self.name)
+
+    def run_dt(self, cfg: RunConfig | None = None) -> float:
+        """The time step the case is timed at."""
+        return self.dt or (cfg or self.config()).dt()
+
+    def describe(self, n_target=None) -> str:
+        cfg = self.config(n_target=n_target)
+        return (f"R={self.R_over_d:g}d, L={cfg['drum']['L_over_d']:.3g}d, Ω={self.omega:g}, "
+                f"s={self.stiffness:g}, dt={self.run_dt(cfg):.3g}")
+
+
+# the default case and the paper's Fig. 4a drum as run by studies/paper40.toml (s = 0.1 at its
+# automatic dt, 6.48e-6 s)
+CASES = {"bench": Case(),
+         "paper40": Case("paper40", R_over_d=40.0, L_over_d=10.0, omega=0.2, stiffness=0.1, dt=0.0)}
+
+
+def case_config(L_over_d=10.0, stiffness=1.0, n_target=None, *, R_over_d=20.0, omega=0.4,
+                name="bench") -> RunConfig:
+    raw = {"run": {"name": name, "seed": 7},
+           "drum": {"R_over_d": R_over_d, "L_over_d": L_over_d, "omega": omega},
            "time": {"stiffness": stiffness}}
     cfg = RunConfig(raw)
     if n_target:  # the length that holds n_target grains
@@ -39,6 +74,14 @@ def case_config(L_over_d=10.0, stiffness=1.0, n_target=None) -> RunConfig:
         raw["drum"]["L_over_d"] = L
         cfg = RunConfig(raw)
     return cfg
+
+
+def _case(L_over_d, case: Case | None) -> Case:
+    """The case of the functions below: ``case`` if given, else the default case at length
+    ``L_over_d`` (their historic first argument)."""
+    if case is not None:
+        return case
+    return replace(CASES["bench"], L_over_d=float(L_over_d))
 
 
 def _set_stiffness(engine: NativeEngine, stiff: list, s: float, dt: float):
@@ -57,43 +100,55 @@ def _set_stiffness(engine: NativeEngine, stiff: list, s: float, dt: float):
 
 
 # the preparation below: settle (checks every 0.02 s, at most 400), 1.5 s of rotation at
-# s = 0.01, then RAMP_STEPS + 0.1 s at DT
+# s = 0.01 (at Ω = 0.4 rad/s: 0.6 rad, the surface reaches its dynamic angle; another Ω turns
+# the same angle, SPIN_SOFT × 0.4/Ω), then RAMP_STEPS + 0.1 s at the case's dt
 SETTLE_CHECK, SETTLE_CHECKS, SPIN_SOFT, RAMP_STEPS, SETTLE_HARD = 0.02, 400, 1.5, 20000, 0.1
+SOFT = 0.01               # stiffness factor of the fill, settling and first rotation
 SETTLE_TYPICAL = 0.5      # [s] simulated settling of these drums (results/fig4: 0.41–0.48 s)
 PREPARE_RATE = 1.0e7      # particle-steps/s assumed for the estimate (settling checks, a loaded machine)
 
 
-def cache_path(L_over_d: float, n_target=None) -> Path:
+def spin_soft(case: Case) -> float:
+    """Simulated seconds of the first rotation (at SOFT): the angle 0.4 rad/s × SPIN_SOFT."""
+    return SPIN_SOFT * 0.4 / case.omega
+
+
+def cache_path(L_over_d: float = 10.0, n_target=None, *, case: Case | None = None) -> Path:
     """Where prepared_state keeps the flowing state of this case."""
-    cfg = case_config(L_over_d, 1.0, n_target)
-    key = hashlib.sha256(json.dumps([cfg.hash(), DT, "v1"]).encode()).hexdigest()[:12]
+    case = _case(L_over_d, case)
+    cfg = case.config(n_target=n_target)
+    key = hashlib.sha256(json.dumps([cfg.hash(), case.run_dt(cfg), "v1"]).encode()).hexdigest()[:12]
     return CACHE / f"flowing-{key}.npz"
 
 
-def preparation_estimate(L_over_d: float, n_target=None, rate=PREPARE_RATE) -> dict:
+def preparation_estimate(L_over_d: float = 10.0, n_target=None, rate=PREPARE_RATE, *,
+                         case: Case | None = None) -> dict:
     """What preparing a case costs: N, particle-steps and wall seconds at ``rate``, for a
     typical settling time and for the longest the preparation allows."""
-    cfg = case_config(L_over_d, 1.0, n_target)
-    soft = case_config(cfg["drum"]["L_over_d"], 0.01)
+    case = _case(L_over_d, case)
+    cfg = case.config(n_target=n_target)
+    soft = case.config(SOFT, n_target)
     n = cfg.grain_count()
-    hard = RAMP_STEPS + round(SETTLE_HARD / DT)
+    hard = RAMP_STEPS + round(SETTLE_HARD / case.run_dt(cfg))
 
     def steps(settle):
-        return (settle + SPIN_SOFT) / soft.dt() + hard
+        return (settle + spin_soft(case)) / soft.dt() + hard
     return {"n": n, "particle_steps": n * steps(SETTLE_TYPICAL), "seconds": n * steps(SETTLE_TYPICAL) / rate,
             "seconds_max": n * steps(SETTLE_CHECK * SETTLE_CHECKS) / rate, "rate": rate}
 
 
-def prepared_state(L_over_d: float, n_target=None, log=print, threads=None) -> tuple[RunConfig, dict]:
-    """A flowing s = 1 state of the bench case (cached)."""
-    cfg = case_config(L_over_d, 1.0, n_target)
-    path = cache_path(L_over_d, n_target)
+def prepared_state(L_over_d: float = 10.0, n_target=None, log=print, threads=None, *,
+                   case: Case | None = None) -> tuple[RunConfig, dict]:
+    """A flowing state of the bench case at its stiffness (cached)."""
+    case = _case(L_over_d, case)
+    cfg = case.config(n_target=n_target)
+    path = cache_path(n_target=n_target, case=case)
     if path.exists():
         with np.load(path) as z:
             return cfg, {k: z[k] for k in z.files}
     t0 = time.monotonic()
-    soft = case_config(cfg["drum"]["L_over_d"], 0.01)
-    est = preparation_estimate(L_over_d, n_target)
+    soft = case.config(SOFT, n_target)
+    est = preparation_estimate(n_target=n_target, case=case)
     log(f"bench: preparing a flowing drum, N = {cfg.grain_count()} (once; cached in {CACHE}): "
         f"about {est['seconds'] / 60:.0f} min")
     eng = NativeEngine(soft, threads=threads)
@@ -103,14 +158,14 @@ def prepared_state(L_over_d: float, n_target=None, log=print, threads=None) -> t
         if eng.diagnostics()["kinetic_energy"] / eng.n < ke_limit:
             break
         eng.advance(SETTLE_CHECK)
-    eng.set_omega(0.4)
-    eng.advance(SPIN_SOFT)  # rotate until the surface reaches the dynamic angle and flows
-    # ramp to s = 1 at the s = 1 time step: s_k = 0.01^(1 - k/K)
+    eng.set_omega(case.omega)
+    eng.advance(spin_soft(case))  # rotate until the surface reaches the dynamic angle and flows
+    # ramp to the case's s at its time step: s_k = SOFT (s/SOFT)^(k/K)
     ramp_steps, chunks = RAMP_STEPS, 100
-    hard = cfg.sim_params(1)
-    stiff = (hard.grain, hard.wall)
+    one = case_config(cfg["drum"]["L_over_d"], 1.0, R_over_d=case.R_over_d, omega=case.omega).sim_params(1)
+    stiff = (one.grain, one.wall)
     for k in range(1, chunks + 1):
-        _set_stiffness(eng, stiff, 0.01 ** (1 - k / chunks), DT)
+        _set_stiffness(eng, stiff, SOFT * (case.stiffness / SOFT) ** (k / chunks), case.run_dt(cfg))
         eng.step(ramp_steps // chunks)
     eng.advance(SETTLE_HARD)  # settle into the s = 1 flow
     state = eng.state()
@@ -133,17 +188,63 @@ def time_steps(engine, steps: int, warmup: int):
     return sec, d0, engine.diagnostics()
 
 
-def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: int = 200) -> dict:
+def rss_bytes() -> int:
+    """This process's resident set size now [bytes] (Linux /proc/self/statm), 0 elsewhere."""
+    try:
+        with open("/proc/self/statm", encoding="ascii") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def stacked(cfg: RunConfig, state: dict, copies: int) -> tuple[RunConfig, dict]:
+    """``copies`` copies of a prepared state stacked along the axis: the drum of length
+    copies × L with the same grains at z, z + L, ... (velocities and spins copied). The
+    inner seams hold no plate, the grains there overlap by at most twice their plate overlap;
+    a warm-up relaxes them. Returns the config and the engine state (internal order: the
+    first step sorts it), for an N-scaling series that needs no new preparation."""
+    if copies == 1:
+        return cfg, state
+    one = NativeEngine(cfg, threads=1)
+    one.restore(state)
+    pos, vel, spin = one.positions(), one.velocities(), one.sim.angular_velocities()
+    rad, kinds = one.radii(), one.kinds()
+    L = cfg.L
+    big_cfg = case_config(cfg["drum"]["L_over_d"] * copies, cfg["time"]["stiffness"],
+                          R_over_d=cfg["drum"]["R_over_d"], omega=cfg["drum"]["omega"],
+                          name=cfg["run"]["name"])
+    big = NativeEngine(big_cfg, threads=1)
+    shift = np.repeat(np.arange(copies) * L, len(rad))
+    P = np.tile(pos, (copies, 1))
+    P[:, 2] += shift
+    big.sim.add_particles(P, np.tile(rad, copies), np.tile(kinds, copies), np.tile(vel, (copies, 1)))
+    big.sim.set_angular_velocities(np.tile(spin, (copies, 1)))
+    return big_cfg, big.state()
+
+
+def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: int = 200,
+                 dt: float = DT) -> dict:
+    """Time ``steps`` steps of the state at ``threads`` threads, after ``warmup``; records the
+    memory per grain as the growth of this process's RSS from before the engine was made to
+    after the timed steps, divided by N (engine arrays, Verlet list, pair buffers)."""
+    import gc
+
+    gc.collect()
+    rss0 = rss_bytes()
     eng = NativeEngine(cfg, threads=threads)
     p = eng.sim.params
-    p.dt, p.omega = DT, 0.4
+    p.dt, p.omega = dt, cfg["drum"]["omega"]
     eng.sim.params = p
     eng.restore(state)
-    eng.set_omega(0.4)
+    eng.set_omega(cfg["drum"]["omega"])
     sec, d0, d1 = time_steps(eng, steps, warmup)
     n = eng.n
+    rss = rss_bytes() - rss0
     return {"backend": "native", "threads": threads, "n": n, "steps": steps, "seconds": sec,
-            "particle_steps_per_s": n * steps / sec,
+            "particle_steps_per_s": n * steps / sec, "ns_per_particle_step": 1e9 * sec / (n * steps),
+            "rss_bytes_per_grain": rss / n if rss0 else None, "dt": dt,
+            "R_over_d": cfg["drum"]["R_over_d"], "omega": cfg["drum"]["omega"],
+            "stiffness": cfg["time"]["stiffness"],
             "L_over_d": cfg["drum"]["L_over_d"],
             "rebuild_every": steps / max(1, d1["rebuilds"] - d0["rebuilds"]),
             "contacts_per_grain": 2 * d1["grain_contacts"] / n,

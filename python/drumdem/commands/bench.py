@@ -1,13 +1,23 @@
-"""./drumdem bench [--n N] [--steps S] [--threads T] [--backend ...] [--json] (docs/commands.md,
-bench): particle-steps per second in a dense flowing drum, at 1 and 2 threads and as N grows."""
+"""./drumdem bench [--case NAME] [--R R --L L --omega W] [--n N] [--steps S] [--threads T]
+[--backend ...] [--copies K,...] [--dry-run] [--json] (docs/commands.md, bench): particle-steps
+per second in a dense flowing drum, at 1 and 2 threads and as N grows."""
 import json
+import math
 import shutil
 import sys
 
 
 def register(sub):
     p = sub.add_parser("bench", help="particle-steps per second (docs/commands.md, bench)", description=__doc__)
-    p.add_argument("--n", type=int, help="grain count of the main case (default: R=20d, L=10d, N≈9.5k)")
+    p.add_argument("--case", choices=("bench", "paper40"), default="bench",
+                   help="the drum: 'bench' R=20d, L=10d, Ω=0.4 rad/s, s=1, dt=5e-6 s (N≈9.5k); 'paper40' the "
+                        "paper's Fig. 4a drum as studies/paper40.toml runs it, R=40d, L=10d, Ω=0.2 rad/s, s=0.1 at "
+                        "its automatic dt (N≈38k)")
+    p.add_argument("--R", type=float, metavar="R_OVER_D", help="drum radius in grain diameters (default: the case's)")
+    p.add_argument("--L", type=float, metavar="L_OVER_D", help="drum length in grain diameters (default: the case's)")
+    p.add_argument("--omega", type=float, help="rotation rate [rad/s] (default: the case's)")
+    p.add_argument("--n", type=int, help="grain count of the main case: sets its length L (said on stderr; "
+                                         "refused with --L)")
     p.add_argument("--steps", type=int, default=2000, help="timed steps per measurement (default 2000)")
     p.add_argument("--threads", type=int, action="append",
                    help="thread count (repeatable; default: 1 and every core)")
@@ -15,16 +25,74 @@ def register(sub):
                    help="engine(s) to time; 'both' adds stock YADE beside the native engine; 'lammps' times "
                         "the native main case and LAMMPS (MPI ranks = --threads) in one invocation, "
                         "with their ratio; 'all': native, YADE and LAMMPS")
-    p.add_argument("--lengths", default="5,10,20,40",
-                   help="L/d of the N-scaling series, comma-separated ('' to skip); default 5,10,20,40")
+    p.add_argument("--lengths", default=None,
+                   help="L/d of the N-scaling series (each length prepared once), comma-separated ('' to skip); "
+                        "default 5,10,20,40 for the default case, none otherwise")
+    p.add_argument("--copies", default="",
+                   help="N-scaling series without new preparations: the main case's state stacked K times "
+                        "along the axis (L = K × L, N = K × N), comma-separated K, one thread; e.g. 1,2,4,8,16,32")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print the cases, their N, whether their flowing state is cached and what preparing "
+                        "it costs, then stop")
     p.add_argument("--json", action="store_true", help='print one JSON object {"runs": [...], "machine": {...}} on stdout')
     p.set_defaults(func=main)
+
+
+# bounds of the drum flags: the config schema's (drum.R_over_d, drum.L_over_d, drum.omega), and
+# a bench needs a turning drum
+_FLAGS = (("--R", "R", "drum.R_over_d"), ("--L", "L", "drum.L_over_d"), ("--omega", "omega", "drum.omega"))
+
+
+def _case_from(args):
+    """The main case of the flags (InputError naming the flag on a bad value)."""
+    from dataclasses import replace
+
+    from ..bench import CASES
+    from ..config import RunConfig
+    from ..errors import InputError
+
+    case = CASES[args.case]
+    changes = {}
+    for flag, attr, key in _FLAGS:
+        v = getattr(args, attr)
+        if v is None:
+            continue
+        if not math.isfinite(v):
+            raise InputError(flag, v, "must be a finite number")
+        if flag == "--omega" and v <= 0:
+            raise InputError(flag, v, "must be > 0 rad/s: the bench times a flowing (turning) drum")
+        try:
+            sec, k = key.split(".")
+            RunConfig({sec: {k: v}})
+        except InputError as err:
+            raise InputError(flag, v, f"{err.rule} ({key}; in grain diameters)" if flag != "--omega"
+                             else f"{err.rule} ({key})") from None
+        changes[{"R": "R_over_d", "L": "L_over_d", "omega": "omega"}[attr]] = v
+    if changes:
+        case = replace(case, **changes)
+    return case
+
+
+def _int_list(flag, text):
+    from ..errors import InputError
+
+    try:
+        vals = [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(flag, text, "must be comma-separated integers") from None
+    for v in vals:
+        if not 1 <= v <= 1024:
+            raise InputError(flag, text, f"every K must be in [1, 1024] (got {v})")
+    return vals
 
 
 def main(args):
     import os
 
-    from ..bench import CACHE, bench_native, cache_path, case_config, machine, preparation_estimate, prepared_state
+    from dataclasses import replace
+
+    from ..bench import (CACHE, CASES, bench_native, cache_path, machine, preparation_estimate, prepared_state,
+                         stacked)
     from ..errors import InputError
 
     def note(msg):  # stderr: --json keeps stdout one JSON object
@@ -34,33 +102,63 @@ def main(args):
         raise InputError("--steps", args.steps, "must be >= 1")
     if args.n is not None and args.n < 100:
         raise InputError("--n", args.n, "must be >= 100")
+    if args.n is not None and args.L is not None:
+        raise InputError("--n", args.n, f"and --L {args.L:g} both set the drum length: give one of them")
+    case = _case_from(args)
+    custom = case != CASES["bench"]
+    if custom and args.backend != "native":
+        raise InputError("--backend", args.backend, "the YADE and LAMMPS benches time the default case only: "
+                         "--case, --R, --L and --omega need --backend native")
     cores = len(os.sched_getaffinity(0))
     threads = args.threads or sorted({1, cores})
     for t in threads:
         if t < 1:
             raise InputError("--threads", t, "must be >= 1")
+    lengths_text = args.lengths if args.lengths is not None else ("" if custom else "5,10,20,40")
     try:
-        lengths = [float(v) for v in args.lengths.split(",") if v.strip()]
+        lengths = [float(v) for v in lengths_text.split(",") if v.strip()]
     except ValueError:
-        raise InputError("--lengths", args.lengths, "must be comma-separated numbers") from None
-    if args.n is not None:
-        base = case_config(10.0).grain_count()
+        raise InputError("--lengths", lengths_text, "must be comma-separated numbers") from None
+    for L in lengths:
         try:
-            cfg_n = case_config(10.0, 1.0, args.n)
+            replace(case, L_over_d=L).config()
         except InputError as err:
-            raise InputError("--n", args.n, f"must be > {base // 10}: the main case keeps R = 20 d and "
-                             f"sets its length to L = 10 d × N/{base}, and {err.key} {err.rule}") from None
-        note(f"bench: --n {args.n}: the main case keeps R = 20 d, Ω = 0.4 rad/s, s = 1 and sets the drum length "
-             f"to L = {cfg_n['drum']['L_over_d']:.3g} d (N = {cfg_n.grain_count()}; L = 10 d holds {base})"
+            raise InputError("--lengths", lengths_text, f"L = {L:g}: {err.rule}") from None
+    copies = _int_list("--copies", args.copies)
+    base = case.config().grain_count()
+    if args.n is not None:
+        try:
+            cfg_n = case.config(n_target=args.n)
+        except InputError as err:
+            raise InputError("--n", args.n, f"must be > {base // 10}: the main case keeps R = {case.R_over_d:g} d and "
+                             f"sets its length to L = {case.L_over_d:g} d × N/{base}, and {err.key} {err.rule}") from None
+        note(f"bench: --n {args.n}: the main case keeps R = {case.R_over_d:g} d, Ω = {case.omega:g} rad/s, "
+             f"s = {case.stiffness:g} and sets the drum length to L = {cfg_n['drum']['L_over_d']:.3g} d "
+             f"(N = {cfg_n.grain_count()}; L = {case.L_over_d:g} d holds {base})"
              + ("; no N-scaling series" if args.backend in ("native", "both", "all") and lengths else ""))
-    cases = [(10.0, args.n)]
+    cfg_main = case.config(n_target=args.n)
+    cfg_main.check_memory()  # a drum that does not fit: one line, before anything is prepared
+    if copies:
+        replace(case, L_over_d=cfg_main["drum"]["L_over_d"] * max(copies)).config().check_memory()
+    cases = [(case, args.n)]
     if args.backend in ("native", "both", "all") and lengths and args.n is None:
-        cases += [(L, None) for L in lengths]
+        cases += [(replace(case, L_over_d=L), None) for L in lengths]
     todo = {}
-    for L, n in cases:
-        path = cache_path(L, n)
+    for c, n in cases:
+        path = cache_path(n_target=n, case=c)
         if not path.exists():
-            todo.setdefault(path, preparation_estimate(L, n))
+            todo.setdefault(path, preparation_estimate(n_target=n, case=c))
+    if args.dry_run:
+        for c, n in cases:
+            path = cache_path(n_target=n, case=c)
+            est = preparation_estimate(n_target=n, case=c)
+            state = "cached" if path.exists() else (f"to prepare: about {est['seconds'] / 60:.0f} min "
+                                                    f"(up to {est['seconds_max'] / 60:.0f} min)")
+            print(f"bench: {c.name} {c.describe(n)}  N = {est['n']}  {state}  ({path})")
+        for k in copies:
+            print(f"bench: copies {k}: N = {k * base if args.n is None else k * cfg_main.grain_count()}, "
+                  f"L = {k * cfg_main['drum']['L_over_d']:.3g} d (stacked from the main case)")
+        return 0
     if todo:
         ests = list(todo.values())
         note(f"bench: first run of {len(ests)} case(s): preparing their flowing states (N = "
@@ -72,8 +170,11 @@ def main(args):
 
     def show(r):
         runs.append(r)
+        mem = r.get("rss_bytes_per_grain")
         log(f"  {r['backend']:7s} threads={r['threads']}  N={r['n']:6d}  steps={r['steps']}  "
-            f"{r['seconds']:8.2f} s  {r['particle_steps_per_s']:.3e} particle-steps/s")
+            f"{r['seconds']:8.2f} s  {r['particle_steps_per_s']:.3e} particle-steps/s"
+            + (f"  {r['ns_per_particle_step']:.1f} ns/particle-step" if "ns_per_particle_step" in r else "")
+            + (f"  {mem:.0f} B/grain (RSS delta)" if mem else ""))
 
     if args.backend in ("lammps", "all"):  # fail before the native timings if LAMMPS cannot run
         from ..backends.lammps import find_lmp, find_mpirun
@@ -82,15 +183,23 @@ def main(args):
         if max(threads) > 1:
             find_mpirun()
     if args.backend in ("native", "both", "lammps", "all"):
-        cfg, state = prepared_state(10.0, args.n, log=log)
-        log(f"main case (R=20d, L={cfg['drum']['L_over_d']:.3g}d, Ω=0.4, s=1, dt=5e-6):")
+        cfg, state = prepared_state(n_target=args.n, log=log, case=case, threads=min(threads))
+        dt = case.run_dt(cfg)
+        log(f"main case ({case.describe(args.n)}):")
         for t in threads:
-            show(bench_native(cfg, state, args.steps, t))
+            show(dict(bench_native(cfg, state, args.steps, t, dt=dt), case=case.name))
         if lengths and args.n is None and args.backend != "lammps":
             log("N scaling (1 thread):")
             for L in lengths:
-                c, st = prepared_state(L, log=log)
-                show(dict(bench_native(c, st, args.steps, 1), series="scaling"))
+                c = replace(case, L_over_d=L)
+                cl, st = prepared_state(log=log, case=c, threads=min(threads))
+                show(dict(bench_native(cl, st, args.steps, 1, dt=c.run_dt(cl)), series="scaling", case=c.name))
+        if copies:
+            log(f"N scaling by stacked copies of the main case (1 thread, {args.steps} steps each):")
+            for k in copies:
+                ck, st = stacked(cfg, state, k)
+                show(dict(bench_native(ck, st, args.steps, 1, dt=dt), series="copies", copies=k, case=case.name))
+                del st
     if args.backend in ("yade", "both", "all"):
         from ..backends.yade_bench import bench_yade
 
