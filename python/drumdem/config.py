@@ -160,7 +160,12 @@ SCHEMA: dict[str, dict[str, Field]] = {
                         "velocity-field cell / d"),
     },
     "output": {
-        "snapshots": Field(5, int, "must be in [0, 1000]", _within(0, 1000), "VTU snapshots over the window"),
+        "snapshots": Field(5, int, "must be in [0, 1000]", _within(0, 1000),
+                           "VTU snapshots, spread evenly over the span output.snapshots_from names"),
+        "snapshots_from": Field("window", str, "one of window, start", lambda v: v in ("window", "start"),
+                                "where the snapshots are spread: window (the measurement window, ending at its "
+                                "last sample) or start (the whole rotation, from its first sample to its last: "
+                                "the transient too)"),
         "pictures": Field(True, bool, "true or false", None, "side view and profile PNGs"),
         "checkpoint_interval": Field(120.0, float, "must be in (0, 1e7] s", _within(0, 1e7, True),
                                      "wall-clock seconds between checkpoints"),

@@ -9,6 +9,12 @@ measurements use, so the engine is the only difference between two backends:
     .set_omega(omega)                  drum rotation rate [rad/s]
     .time, .dt, .n                     simulated time [s], time step [s], grain count
     .positions() .velocities() .radii() .kinds()      numpy arrays, id order
+    .angular_velocities() .masses() (optional)        numpy arrays, id order (snapshots)
+    .contacts() (optional, native)     touching contacts now: rows id_i, id_j (−1−wall), F_n,
+                                       F_t[3], v_t[3], sliding (snapshots: contact count and
+                                       net contact force per grain)
+    .contact_forces() (optional, native)  net contact force per grain [N]: the last step's
+                                       force minus m g
     .diagnostics() -> dict             kinetic_energy, max_overlap, max_overlap_seen,
                                        contacts, outside (grain centres out of the drum)
     .health() -> dict (optional)       read-only: non_finite, outside, max_overlap_seen (the
@@ -109,6 +115,25 @@ class NativeEngine:
 
     def kinds(self):
         return self.sim.kinds()
+
+    def angular_velocities(self):
+        return self.sim.angular_velocities()
+
+    def masses(self):
+        return self.sim.masses()
+
+    def contact_forces(self):
+        """Net contact force per grain [N] (id order): the force of the last step minus
+        gravity, m g — grains and walls, as the step integrated it (its dashpots saw the
+        half-step velocities of velocity Verlet)."""
+        p = self.sim.params
+        return self.sim.forces() - self.sim.masses()[:, None] * np.asarray(p.gravity, dtype=float)
+
+    def contacts(self):
+        """Every touching contact now, recomputed from the state with the contact law. Read
+        only after a step: the step leaves the Verlet list valid for the state it ends in, so
+        no rebuild (nor re-sort) happens here and the trajectory is untouched."""
+        return self.sim.contacts()
 
     def diagnostics(self) -> dict:
         return dict(self.sim.diagnostics())

@@ -33,7 +33,7 @@ from . import _drumdem
 
 __all__ = ["D", "FreeSurfaceProfile", "FlowField", "FlowingLayer", "Eq1Fit", "FillFraction",
            "local_slope", "flowing_layer", "eq1_pairs", "fit_eq1", "measured_fill_fraction",
-           "bed_rotation_rate", "bed_rotation_rate_field", "frame_metrics"]
+           "bed_rotation_rate", "bed_rotation_rate_field", "frame_metrics", "contact_sums"]
 
 D = 0.008  # reference grain diameter d [m] (docs/physics.md): the default bin, slice and cell size
 
@@ -560,3 +560,43 @@ def bed_rotation_rate_field(x_over_R, y_over_R, vx, vy, count, R, *, depth=BED_D
         return math.nan
     x, y, vx, vy, w = x[sel], y[sel], vx[sel], vy[sel], w[sel]
     return float(np.sum(w * (x * vy - y * vx)) / np.sum(w * (x * x + y * y)))
+
+
+def contact_sums(rows, positions, L, periodic=False, *, forces=True):
+    """Per grain, from a contact list (engine ``contacts()`` rows: id_i, id_j (−1 − wall: −1
+    cylinder, −2 plate z = 0, −3 plate z = L), F_n, F_t[3] on i, v_t[3], sliding), and the
+    grains' positions in id order: the number of touching contacts (grains and walls) and
+    the net contact force [N], Σ (−F_n n + F_t) with n the unit normal from the grain towards
+    its partner (the partner's centre, axially wrapped in a periodic drum; the cylinder's
+    outward radial direction; −z and +z for the plates). A grain pair adds the opposite
+    force to j. Returns (count (N,) int32, force (N, 3) float64; None with forces=False)."""
+    pos = np.asarray(positions, dtype=np.float64)
+    n = len(pos)
+    rows = np.asarray(rows, dtype=np.float64).reshape(-1, 10)
+    count = np.zeros(n, np.int32)
+    force = np.zeros((n, 3))
+    if not len(rows):
+        return count, (force if forces else None)
+    i = rows[:, 0].astype(np.intp)
+    j = rows[:, 1].astype(np.intp)
+    if not forces:
+        jp = j[j >= 0]
+        return (np.bincount(i, minlength=n) + np.bincount(jp, minlength=n)).astype(np.int32), None
+    fn, ft = rows[:, 2], rows[:, 3:6]
+    nrm = np.zeros((len(rows), 3))
+    pair = j >= 0
+    d = pos[j[pair]] - pos[i[pair]]
+    if periodic:
+        d[:, 2] -= L * np.round(d[:, 2] / L)
+    nrm[pair] = d / np.linalg.norm(d, axis=1)[:, None]
+    cyl = j == -1
+    rho = np.hypot(pos[i[cyl], 0], pos[i[cyl], 1])
+    nrm[cyl, 0], nrm[cyl, 1] = pos[i[cyl], 0] / rho, pos[i[cyl], 1] / rho
+    nrm[j == -2, 2] = -1.0
+    nrm[j == -3, 2] = 1.0
+    f = ft - fn[:, None] * nrm
+    jp = j[pair]
+    count = (np.bincount(i, minlength=n) + np.bincount(jp, minlength=n)).astype(np.int32)
+    for c in range(3):
+        force[:, c] = np.bincount(i, weights=f[:, c], minlength=n) - np.bincount(jp, weights=f[pair, c], minlength=n)
+    return count, force

@@ -27,6 +27,7 @@ from .errors import WriteError, os_cause
 __all__ = ["atomic_open", "PROFILE_CSV_COLUMNS", "SURFACE_XZ_CSV_COLUMNS", "FLOW_CSV_COLUMNS",
            "LAYER_CSV_COLUMNS", "write_profile_csv", "write_surface_xz_csv", "write_flow_csv",
            "write_vtu", "write_drum_vtu", "write_pvd", "side_view_png", "profile_png",
+           "GRAIN_ARRAYS", "SNAPSHOT_FIELDS", "DRUM_ARRAYS", "vtk_available",
            "steady_state_png", "current_umask"]
 
 PROFILE_CSV_COLUMNS = ("x_over_R", "y_over_R", "y_std_over_R", "n_samples",
@@ -91,6 +92,44 @@ def atomic_open(path, mode="w", **kwargs):
             raise WriteError(path, cause, kept=os.path.exists(path)) from err
         raise
     with contextlib.suppress(OSError):  # make the rename itself durable (POSIX)
+        dfd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """``atomic_open`` for a writer that takes a file name (VTK's): yields the name of a
+    temporary file next to ``path`` (mode from the umask); on a clean exit fsyncs it and
+    ``os.replace``s it onto ``path``, on an exception deletes it. A failed write raises
+    WriteError naming ``path``, as atomic_open does."""
+    path = os.fspath(path)
+    directory = os.path.dirname(os.path.abspath(path))
+    try:
+        fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
+                                   suffix=".tmp")
+    except OSError as err:
+        raise WriteError(path, err, kept=os.path.exists(path)) from err
+    try:
+        os.fchmod(fd, 0o666 & ~current_umask())
+        os.close(fd)
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException as err:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        cause = os_cause(err)
+        if cause is not None:
+            raise WriteError(path, cause, kept=os.path.exists(path)) from err
+        raise
+    with contextlib.suppress(OSError):
         dfd = os.open(directory, os.O_RDONLY)
         try:
             os.fsync(dfd)
@@ -182,14 +221,52 @@ _VTK_TYPES = {np.dtype(np.float64): "Float64", np.dtype(np.float32): "Float32",
               np.dtype(np.uint8): "UInt8"}
 VTK_VERTEX, VTK_POLYGON, VTK_QUAD = 1, 7, 9
 
+# The arrays of the snapshots (docs/run_folder.md, Snapshots, is generated from these):
+# name, unit, meaning. Point data of snapshots/grains_NNNN.vtu, in this order; the last four
+# are written when the engine gives them (angular velocity and contacts: the native engine;
+# angular velocity: YADE and LAMMPS too; mass: from the config's density otherwise).
+GRAIN_ARRAYS = (
+    ("radius", "m", "grain radius"),
+    ("diameter", "m", "grain diameter (the Glyph filter's scale array)"),
+    ("velocity", "m/s", "velocity (3 components)"),
+    ("speed", "m/s", "\\|velocity\\|"),
+    ("kind", "–", "0: d grain, 1: small grain (Int32)"),
+    ("id", "–", "grain index (Int64), the order of every per-grain array of the engine"),
+    ("angular_velocity", "rad/s", "angular velocity ω (3 components)"),
+    ("mass", "kg", "grain mass"),
+    ("contact_count", "–", "touching contacts of the grain (Int32): grains and walls (cylinder, plates) "
+                           "with a positive overlap; native engine only"),
+    ("contact_force", "N", "net contact force on the grain (3 components): Σ over its contacts of "
+                           "−F_n n + F_t (n towards the partner; grains and walls), from the engine's "
+                           "contact list recomputed at the snapshot's state (velocities of the end of the "
+                           "step; the force the step integrated used the half-step ones); gravity not "
+                           "included, so at rest it balances −m g; native engine only"),
+)
+# Field data of every snapshot .vtu (grains and drum): one value each. ``TimeValue`` is the
+# name VTK's XML readers (and ParaView opening a .vtu series without the .pvd) take as the
+# data set's time.
+SNAPSHOT_FIELDS = (
+    ("TimeValue", "s", "simulated time of the snapshot (the engine's clock, from the start of the fill)"),
+    ("drum_angle", "rad", "drum angle Ω (t − t_start) since the rotation started"),
+    ("rotations", "–", "drum_angle / 2π"),
+    ("sample", "–", "index of the rotating phase's sample (0: the first; the window starts at "
+                    "transient_rotations × samples_per_rotation)"),
+)
+DRUM_ARRAYS = (
+    ("theta0", "rad", "point data: the material angle of each vertex (so the rotation shows when coloured by it)"),
+    ("part", "–", "cell data: 0 cylinder, 1 plate z = 0, 2 plate z = L"),
+)
+VTK_COMPRESSION = "zlib"   # the VTK writer's compressor for binary snapshots (measured: README, ParaView snapshots)
 
-def _data_array(name, data, binary, components=1):
+
+def _data_array(name, data, binary, components=1, tuples=False):
     data = np.ascontiguousarray(data)
     if data.dtype.byteorder == ">":
         data = data.astype(data.dtype.newbyteorder("<"))
     vtype = _VTK_TYPES[np.dtype(data.dtype.type)]
+    extra = f' NumberOfTuples="{data.size // components}"' if tuples else ""
     head = (f'<DataArray type="{vtype}" Name="{_sax.escape(name)}" '
-            f'NumberOfComponents="{components}" format="{"binary" if binary else "ascii"}">')
+            f'NumberOfComponents="{components}"{extra} format="{"binary" if binary else "ascii"}">')
     if binary:
         # inline binary, uncompressed: base64 of (UInt32 byte count + raw little-endian data)
         raw = data.tobytes()
@@ -203,12 +280,26 @@ def _data_array(name, data, binary, components=1):
     return f"{head}\n{body}\n</DataArray>\n"
 
 
+def _field_arrays(field):
+    """Field data as (name, 1-element array): floats as Float64, integers as Int64."""
+    out = []
+    for name, v in (field or {}).items():
+        a = np.asarray([v])
+        out.append((name, a.astype(np.int64 if a.dtype.kind in "iub" else np.float64)))
+    return out
+
+
 def _vtu_document(points, cells_conn, cells_offsets, cells_types, point_data, cell_data,
-                  binary):
+                  binary, field_data=()):
     out = io.StringIO()
     out.write('<?xml version="1.0"?>\n')
     out.write('<VTKFile type="UnstructuredGrid" version="0.1" byte_order="LittleEndian">\n'
               '<UnstructuredGrid>\n')
+    if field_data:
+        out.write("<FieldData>\n")
+        for name, arr in field_data:
+            out.write(_data_array(name, arr, binary, tuples=True))
+        out.write("</FieldData>\n")
     out.write(f'<Piece NumberOfPoints="{len(points)}" NumberOfCells="{len(cells_types)}">\n')
     out.write("<PointData>\n")
     for name, arr in point_data:
@@ -227,15 +318,108 @@ def _vtu_document(points, cells_conn, cells_offsets, cells_types, point_data, ce
     return out.getvalue()
 
 
-def write_vtu(path, positions, radii, velocities, kinds=None, ids=None, *, binary=True):
+def vtk_available() -> bool:
+    """Whether VTK's Python module (Debian: python3-vtk9) imports."""
+    try:
+        import vtkmodules.vtkIOXML  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _vtk_write(path, points, cells_conn, cells_offsets, cells_types, point_data, cell_data, binary,
+               field_data=(), compression=None):
+    """The data set written to ``path`` by VTK's own vtkXMLUnstructuredGridWriter: binary =
+    appended raw data, compressed (``compression``: zlib, lz4, lzma or none; default
+    VTK_COMPRESSION), UInt64 headers; else ASCII. Atomic (atomic_path): VTK writes a
+    temporary file (to a file: writing to VTK's output string costs 0.3 s more for a
+    38 000-grain snapshot), which is fsynced and renamed."""
+    import errno
+
+    from vtkmodules.util import numpy_support as ns
+    from vtkmodules.vtkCommonCore import vtkObject, vtkPoints
+    from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkUnstructuredGrid
+    from vtkmodules.vtkCommonMisc import vtkErrorCode
+    from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridWriter
+
+    def arr(name, a):
+        a = np.ascontiguousarray(a)
+        v = ns.numpy_to_vtk(a, deep=True)
+        v.SetName(name)
+        return v
+
+    g = vtkUnstructuredGrid()
+    pts = vtkPoints()
+    pts.SetData(ns.numpy_to_vtk(np.ascontiguousarray(points, np.float64), deep=True))
+    g.SetPoints(pts)
+    cells = vtkCellArray()
+    offsets = np.concatenate([[0], np.asarray(cells_offsets, np.int64)])
+    cells.SetData(ns.numpy_to_vtkIdTypeArray(offsets.astype(ns.ID_TYPE_CODE), deep=True),
+                  ns.numpy_to_vtkIdTypeArray(np.asarray(cells_conn).astype(ns.ID_TYPE_CODE), deep=True))
+    types = ns.numpy_to_vtk(np.asarray(cells_types, np.uint8), deep=True,
+                            array_type=ns.get_vtk_array_type(np.uint8))
+    g.SetCells(types, cells)
+    for name, a in point_data:
+        g.GetPointData().AddArray(arr(name, a))
+    for name, a in cell_data:
+        g.GetCellData().AddArray(arr(name, a))
+    for name, a in field_data:
+        g.GetFieldData().AddArray(arr(name, a))
+    w = vtkXMLUnstructuredGridWriter()
+    w.SetInputData(g)
+    w.SetHeaderTypeToUInt64()
+    if binary:
+        w.SetDataModeToAppended()
+        w.EncodeAppendedDataOff()
+        comp = (compression or VTK_COMPRESSION).lower()
+        {"zlib": w.SetCompressorTypeToZLib, "lz4": w.SetCompressorTypeToLZ4,
+         "lzma": w.SetCompressorTypeToLZMA, "none": w.SetCompressorTypeToNone}[comp]()
+    else:
+        w.SetDataModeToAscii()
+    with atomic_path(path) as tmp:
+        w.SetFileName(tmp)
+        shown = vtkObject.GetGlobalWarningDisplay()
+        vtkObject.GlobalWarningDisplayOff()  # VTK's multi-line report: the error below says it in one
+        try:
+            ok = w.Write()
+        finally:
+            vtkObject.SetGlobalWarningDisplay(shown)
+        code = w.GetErrorCode()
+        if ok != 1 or code:
+            if code == vtkErrorCode.OutOfDiskSpaceError:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            raise OSError(errno.EIO, f"VTK's XML writer failed ({vtkErrorCode.GetStringFromErrorCode(code)})")
+
+
+def _write_document(path, writer, binary, compression, *parts, field_data=()):
+    if writer is None:
+        writer = "vtk" if vtk_available() else "xml"
+    if writer == "vtk":
+        _vtk_write(path, *parts, binary, field_data=field_data, compression=compression)
+    elif writer == "xml":
+        doc = _vtu_document(*parts, binary, field_data=field_data)
+        with atomic_open(path) as f:
+            f.write(doc)
+    else:
+        raise ValueError(f"writer = {writer!r}: must be 'vtk', 'xml' or None")
+
+
+def write_vtu(path, positions, radii, velocities, kinds=None, ids=None, *, angular_velocities=None,
+              masses=None, contact_count=None, contact_force=None, field=None, binary=True,
+              writer=None, compression=None):
     """A grain snapshot for ParaView: VTK XML UnstructuredGrid of vertices, one per grain.
 
-    Binary arrays are uncompressed inline base64 with a UInt32 byte-count header (the
-    version 0.1 default). Point data: radius [m], diameter [m], velocity [m/s], speed [m/s],
-    kind (Int32), id (Int64). In ParaView: Glyph filter, Glyph Type Sphere, Scale Array
-    "diameter", Scale Factor 1 (the default sphere glyph has radius 0.5, i.e. diameter 1), colour
-    by speed.
-    binary: inline base64 (default) or ASCII. kinds, ids default to 0 and 0..N−1."""
+    Point data (GRAIN_ARRAYS): radius [m], diameter [m], velocity [m/s], speed [m/s], kind
+    (Int32), id (Int64), and, when given, angular_velocity [rad/s], mass [kg], contact_count
+    (Int32), contact_force [N]. ``field``: name → number, written as field data (one value
+    each; SNAPSHOT_FIELDS: ``TimeValue`` is the time VTK's readers report). In ParaView:
+    Glyph filter, Glyph Type Sphere, Scale Array "diameter", Scale Factor 1 (the default
+    sphere glyph has radius 0.5, i.e. diameter 1), colour by speed.
+
+    writer: "vtk" (VTK's vtkXMLUnstructuredGridWriter; binary: appended raw data compressed
+    with ``compression``, default zlib), "xml" (this module's own writer; binary: inline
+    base64, uncompressed, UInt32 headers) or None (vtk when it imports, else xml).
+    binary=False writes ASCII. kinds, ids default to 0 and 0..N−1."""
     p = np.ascontiguousarray(positions, np.float64)
     n = p.shape[0]
     if p.shape != (n, 3):
@@ -244,20 +428,28 @@ def write_vtu(path, positions, radii, velocities, kinds=None, ids=None, *, binar
     v = np.ascontiguousarray(velocities, np.float64).reshape(n, 3)
     kinds = np.zeros(n, np.int32) if kinds is None else np.asarray(kinds).astype(np.int32).reshape(n)
     ids = np.arange(n, dtype=np.int64) if ids is None else np.asarray(ids).astype(np.int64).reshape(n)
-    doc = _vtu_document(p, np.arange(n), np.arange(1, n + 1), np.full(n, VTK_VERTEX, np.uint8),
-                        [("radius", r), ("diameter", 2 * r), ("velocity", v),
-                         ("speed", np.sqrt((v * v).sum(axis=1))), ("kind", kinds), ("id", ids)],
-                        [], binary)
-    with atomic_open(path) as f:
-        f.write(doc)
+    data = [("radius", r), ("diameter", 2 * r), ("velocity", v),
+            ("speed", np.sqrt((v * v).sum(axis=1))), ("kind", kinds), ("id", ids)]
+    if angular_velocities is not None:
+        data.append(("angular_velocity", np.ascontiguousarray(angular_velocities, np.float64).reshape(n, 3)))
+    if masses is not None:
+        data.append(("mass", np.ascontiguousarray(masses, np.float64).reshape(n)))
+    if contact_count is not None:
+        data.append(("contact_count", np.asarray(contact_count).astype(np.int32).reshape(n)))
+    if contact_force is not None:
+        data.append(("contact_force", np.ascontiguousarray(contact_force, np.float64).reshape(n, 3)))
+    _write_document(path, writer, binary, compression, p, np.arange(n), np.arange(1, n + 1),
+                    np.full(n, VTK_VERTEX, np.uint8), data, [], field_data=_field_arrays(field))
 
 
-def write_drum_vtu(path, R, L, angle=0.0, n_segments=128, *, plates=True, binary=True):
+def write_drum_vtu(path, R, L, angle=0.0, n_segments=128, *, plates=True, binary=True, time=None,
+                   writer=None):
     """The drum for ParaView: the cylinder r = R, 0 ≤ z ≤ L as ``n_segments`` quads and (with
     plates) the end plates z = 0 and z = L as two polygons, all rotated by the drum angle
     [rad] about z. Cell data ``part``: 0 cylinder, 1 plate z = 0, 2 plate z = L. Point data
     ``theta0``: the material angle of each vertex (angle − drum angle), so the rotation shows
-    when coloured by it."""
+    when coloured by it. Field data: ``TimeValue`` [s] when ``time`` is given, and
+    ``drum_angle``. ``writer``, ``binary``: as write_vtu."""
     n = int(n_segments)
     if n < 3:
         raise ValueError(f"n_segments = {n_segments}: must be >= 3")
@@ -277,11 +469,10 @@ def write_drum_vtu(path, R, L, angle=0.0, n_segments=128, *, plates=True, binary
         types += [np.array([VTK_POLYGON, VTK_POLYGON], np.uint8)]
         sizes += [np.array([n, n])]
         part += [np.array([1, 2], np.int32)]
-    doc = _vtu_document(pts, np.concatenate(conn), np.cumsum(np.concatenate(sizes)),
-                        np.concatenate(types), [("theta0", np.concatenate([th0, th0]))],
-                        [("part", np.concatenate(part))], binary)
-    with atomic_open(path) as f:
-        f.write(doc)
+    field = ({} if time is None else {"TimeValue": float(time)}) | {"drum_angle": float(angle)}
+    _write_document(path, writer, binary, None, pts, np.concatenate(conn), np.cumsum(np.concatenate(sizes)),
+                    np.concatenate(types), [("theta0", np.concatenate([th0, th0]))],
+                    [("part", np.concatenate(part))], field_data=_field_arrays(field))
 
 
 def write_pvd(path, entries):

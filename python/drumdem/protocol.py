@@ -211,6 +211,35 @@ def _save_npz(path: Path, arrays: dict):
 
 # ----------------------------------------------------------------------------------------
 
+def snapshot_arrays(engine, config, positions) -> dict:
+    """The per-grain arrays of a snapshot beyond positions, radii, velocities, kinds and ids
+    (keyword arguments of output.write_vtu): angular velocity and mass where the engine gives
+    them (mass from the config's density otherwise), and, from an engine that lists its
+    contacts (native: ``contacts()``, recomputed from the state with the contact law, read
+    only: no list rebuild after a step, no force evaluation), each grain's contact count and
+    net contact force: the engine's ``contact_forces()`` (the last step's force minus m g)
+    where it has it, else the sum over its contact list (measure.contact_sums)."""
+    from .measure import contact_sums
+
+    out = {}
+    if hasattr(engine, "angular_velocities"):
+        out["angular_velocities"] = engine.angular_velocities()
+    if hasattr(engine, "masses"):
+        out["masses"] = engine.masses()
+    else:
+        out["masses"] = np.asarray(config.masses())[np.asarray(engine.kinds(), dtype=np.intp)]
+    if hasattr(engine, "contacts"):
+        # the force the last step integrated where the engine gives it (the contact list's is
+        # recomputed with the end-of-step velocities: under the slip cap's critically damped
+        # viscous branch, the two differ by up to the whole tangential force)
+        own = hasattr(engine, "contact_forces")
+        count, force = contact_sums(engine.contacts(), positions, config.L, config["drum"]["periodic"],
+                                    forces=not own)
+        out["contact_count"] = count
+        out["contact_force"] = engine.contact_forces() if own else force
+    return out
+
+
 class DrumRun:
     """One run of the protocol in a folder. ``run()`` does everything; ``resume=True``
     continues from the folder's checkpoint."""
@@ -237,9 +266,19 @@ class DrumRun:
         self.sample_dt = self.period / pr["samples_per_rotation"]
         self.n_transient = round(pr["transient_rotations"] * pr["samples_per_rotation"])
         self.n_window = max(1, round(pr["window_rotations"] * pr["samples_per_rotation"]))
-        # snapshots at evenly spaced samples of the window (the last one included)
+        # snapshots at evenly spaced samples (indices of the rotating phase's samples, 0 the
+        # first): of the window, its last sample included (output.snapshots_from = "window"), or
+        # of the whole rotation, from its first sample to its last ("start")
         k = cfg["output"]["snapshots"]
-        self.snapshot_samples = sorted({round((i + 1) * self.n_window / k) - 1 for i in range(k)}) if k else []
+        total = self.n_transient + self.n_window
+        if not k:
+            self.snapshot_chunks = []
+        elif cfg["output"]["snapshots_from"] == "start":
+            self.snapshot_chunks = sorted({total - 1} if k == 1 else
+                                          {round(i * (total - 1) / (k - 1)) for i in range(k)})
+        else:
+            self.snapshot_chunks = sorted({self.n_transient + round((i + 1) * self.n_window / k) - 1
+                                           for i in range(k)})
         # refused up front, before a folder is made or anything computed: threads beyond
         # this machine, a drum that does not fit in its memory, measurement grids that
         # cannot be built (they are built here, and used by run())
@@ -596,8 +635,8 @@ class DrumRun:
                         state["phase"] = "window"
                         prof.accumulate(pos, rad)
                         flow.accumulate(pos, rad, vel)
-                        if k in self.snapshot_samples:
-                            self._snapshot(engine, snaps, state, pos, rad, vel)
+                    if state["chunk"] in self.snapshot_chunks:
+                        self._snapshot(engine, snaps, state, pos, rad, vel)
                     state["chunk"] += 1
                     if status and (status.due() or state["chunk"] >= total):  # read-only: no diagnostics()
                         status.rotate_line(state["phase"], engine.time, self._series[-1][0] / self.period,
@@ -652,11 +691,14 @@ class DrumRun:
         snaps.mkdir(exist_ok=True)
         i = len(state["snapshots"])
         name = f"grains_{i:04d}.vtu"
-        write_vtu(snaps / name, pos, rad, vel, kinds=engine.kinds(), ids=np.arange(len(rad)))
+        angle = self._omega * (engine.time - state["spin_start"])
+        write_vtu(snaps / name, pos, rad, vel, kinds=engine.kinds(), ids=np.arange(len(rad)),
+                  **snapshot_arrays(engine, self.config, pos),
+                  field={"TimeValue": engine.time, "drum_angle": angle,
+                         "rotations": angle / (2 * math.pi), "sample": state["chunk"]})
         drum = f"drum_{i:04d}.vtu"
-        write_drum_vtu(snaps / drum, self.config.R, self.config.L,
-                       angle=self._omega * (engine.time - state["spin_start"]),
-                       plates=not self.config["drum"]["periodic"])
+        write_drum_vtu(snaps / drum, self.config.R, self.config.L, angle=angle,
+                       plates=not self.config["drum"]["periodic"], time=engine.time)
         state["snapshots"].append([engine.time, f"snapshots/{name}", f"snapshots/{drum}"])
         entries = [(t, g) for t, g, _ in state["snapshots"]]
         write_pvd(self.out / "snapshots.pvd", entries)
