@@ -8,7 +8,7 @@ cd "$(dirname "$0")/.."
 PACKAGES=(
   cmake g++ make libeigen3-dev pybind11-dev libboost-dev python3-dev python3-pybind11
   python3-numpy python3-scipy python3-matplotlib python3-pytest python3-tqdm
-  python3-distributed yade lammps openmpi-bin
+  python3-distributed python3-vtk9 yade lammps openmpi-bin
 )
 missing=()
 for p in "${PACKAGES[@]}"; do

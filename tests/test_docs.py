@@ -119,13 +119,15 @@ def written(tmp_path_factory):
     layer = flowing_layer(flow, prof.x, prof.y, L=L)
     write_flow_csv(tmp / "flow.csv", flow, layer)
     write_series_csv(tmp / "timeseries.csv", np.zeros((2, len(SERIES_KEYS))), SERIES_KEYS, 1.0)
-    write_vtu(tmp / "grains.vtu", pos, rad, vel)
-    write_drum_vtu(tmp / "drum.vtu", R, L)
+    write_vtu(tmp / "grains.vtu", pos, rad, vel, angular_velocities=vel, masses=rad, contact_count=np.ones(n),
+              contact_force=vel, field={"TimeValue": 1.0, "drum_angle": 0.5, "rotations": 0.08, "sample": 3})
+    write_drum_vtu(tmp / "drum.vtu", R, L, time=1.0)
     heads = {name: _header(tmp / name) for name in
              ("profile.csv", "surface_xz.csv", "flow.csv", "flow_layer.csv", "timeseries.csv")}
     arrays = set()
     for name in ("grains.vtu", "drum.vtu"):
-        arrays |= set(re.findall(r'Name="([^"]+)"', (tmp / name).read_text()))
+        # the XML head of the file (VTK appends the binary data after it)
+        arrays |= set(re.findall(r'Name="([^"]+)"', (tmp / name).read_bytes().decode("latin-1")))
     heads["vtu"] = tuple(sorted(arrays - {"Points", "connectivity", "offsets", "types"}))
     return heads
 

@@ -399,7 +399,7 @@ def test_vtu_parses_back(tmp_path, computed, binary):
     kinds = (np.arange(len(pts)) % 2).astype(np.int32)
     ids = np.arange(len(pts))[::-1]
     path = tmp_path / "grains_000.vtu"
-    output.write_vtu(path, pts, r, v, kinds, ids, binary=binary)
+    output.write_vtu(path, pts, r, v, kinds, ids, binary=binary, writer="xml")  # our writer, read by ElementTree (VTK's: test_snapshots)
     root = ET.parse(path).getroot()
     assert root.get("type") == "UnstructuredGrid"
     piece = root.find("UnstructuredGrid/Piece")
@@ -419,7 +419,7 @@ def test_vtu_parses_back(tmp_path, computed, binary):
 
 def test_drum_vtu_and_pvd(tmp_path):
     n = 16
-    output.write_drum_vtu(tmp_path / "drum_000.vtu", R, L, angle=0.3, n_segments=n)
+    output.write_drum_vtu(tmp_path / "drum_000.vtu", R, L, angle=0.3, n_segments=n, writer="xml")
     piece = ET.parse(tmp_path / "drum_000.vtu").getroot().find("UnstructuredGrid/Piece")
     assert piece.get("NumberOfPoints") == str(2 * n) and piece.get("NumberOfCells") == str(n + 2)
     arrays = {da.get("Name"): da for da in piece.iter("DataArray")}

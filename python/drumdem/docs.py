@@ -19,7 +19,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
-GENERATED_FILES = ("config.md", "commands.md")
+GENERATED_FILES = ("config.md", "commands.md", "run_folder.md")
+SNAPSHOT_TABLES = {"snapshot-grain-arrays": "GRAIN_ARRAYS", "snapshot-field-data": "SNAPSHOT_FIELDS",
+                   "snapshot-drum-arrays": "DRUM_ARRAYS"}
 BEGIN = "<!-- generated: {key} -->"
 END = "<!-- end generated -->"
 _BLOCK = re.compile(r"<!-- generated: (?P<key>[^>]*?) -->\n(?P<body>.*?)<!-- end generated -->", re.S)
@@ -113,12 +115,26 @@ def command_block(name) -> str:
     return "\n".join(lines)
 
 
+# -- the snapshot arrays ------------------------------------------------------------------------
+def snapshot_table(key) -> str:
+    """A table of the arrays of the ParaView snapshots (drumdem.output: GRAIN_ARRAYS,
+    SNAPSHOT_FIELDS, DRUM_ARRAYS)."""
+    from . import output
+
+    lines = ["| array | unit | meaning |", "|---|---|---|"]
+    for name, unit, meaning in getattr(output, SNAPSHOT_TABLES[key]):
+        lines.append(f"| `{name}` | {unit} | {meaning} |")
+    return "\n".join(lines)
+
+
 # -- the blocks ---------------------------------------------------------------------------------
 def generated(key) -> str:
-    """The text of the generated part ``key``: 'config-table' or 'command NAME' ('command'
-    alone: the top-level parser)."""
+    """The text of the generated part ``key``: 'config-table', 'command NAME' ('command'
+    alone: the top-level parser) or one of SNAPSHOT_TABLES."""
     if key == "config-table":
         return config_table()
+    if key in SNAPSHOT_TABLES:
+        return snapshot_table(key)
     if key == "command" or key.startswith("command "):
         return command_block(key[len("command"):].strip())
     raise KeyError(f"unknown generated part {key!r}")
@@ -127,7 +143,8 @@ def generated(key) -> str:
 def expected_keys() -> dict:
     """The generated parts each file must hold: file name → keys."""
     return {"config.md": ["config-table"],
-            "commands.md": [("command " + n).strip() for n in commands()]}
+            "commands.md": [("command " + n).strip() for n in commands()],
+            "run_folder.md": list(SNAPSHOT_TABLES)}
 
 
 def blocks(text) -> dict:

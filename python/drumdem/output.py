@@ -236,11 +236,10 @@ GRAIN_ARRAYS = (
     ("mass", "kg", "grain mass"),
     ("contact_count", "–", "touching contacts of the grain (Int32): grains and walls (cylinder, plates) "
                            "with a positive overlap; native engine only"),
-    ("contact_force", "N", "net contact force on the grain (3 components): Σ over its contacts of "
-                           "−F_n n + F_t (n towards the partner; grains and walls), from the engine's "
-                           "contact list recomputed at the snapshot's state (velocities of the end of the "
-                           "step; the force the step integrated used the half-step ones); gravity not "
-                           "included, so at rest it balances −m g; native engine only"),
+    ("contact_force", "N", "net contact force on the grain (3 components), grains and walls: the force "
+                           "the last step integrated minus gravity (its dashpots saw velocity Verlet's "
+                           "half-step velocities), i.e. Σ over its contacts of −F_n n + F_t with n towards "
+                           "the partner; at rest it balances −m g; native engine only"),
 )
 # Field data of every snapshot .vtu (grains and drum): one value each. ``TimeValue`` is the
 # name VTK's XML readers (and ParaView opening a .vtu series without the .pvd) take as the
