@@ -1,16 +1,19 @@
 """Benchmark protocol (docs/commands.md, bench).
 
-Case: a settled, half-filled drum rotating in the flowing regime, R = 20 d, L = 10 d,
-Ω = 0.4 rad/s (N ≈ 9.5k), paper stiffness s = 1, dt = 5e-6 s. Only steps taken in that
-dense flowing state are timed (wall clock, after a warm-up), at each thread count, from
-the same saved state so every thread count does the same work. Figure: particle-steps per
-second, N × steps / seconds. The series over L = 5 d … 40 d shows the cost per grain
-staying flat as N grows.
+Cases (``CASES``, ``Case``): the default one, a settled, half-filled drum rotating in the
+flowing regime, R = 20 d, L = 10 d, Ω = 0.4 rad/s (N ≈ 9.5k), paper stiffness s = 1,
+dt = 5e-6 s; ``paper40``, the paper's Fig. 4a drum as studies/paper40.toml runs it (R = 40 d,
+L = 10 d, Ω = 0.2 rad/s, s = 0.1 at its automatic dt; N ≈ 38k); any other drum of the
+command line's --R/--L/--omega. Only steps taken in that dense flowing state are timed
+(wall clock, after a warm-up), at each thread count, from the same saved state so every
+thread count does the same work. Figure: particle-steps per second, N × steps / seconds.
+The series over L = 5 d … 40 d, or over K axially stacked copies of the main state
+(``stacked``), shows how the cost per grain changes as N grows.
 
-Preparing the flowing state at s = 1 from scratch is slow, so it is made at s = 0.01
-(10× larger dt), rotated until the bed flows, then brought to s = 1 by raising the
-stiffness geometrically over `ramp_time` (≫ t_c, so grains relax quasi-statically), then
-rotated again at s = 1. The state is cached under build/bench-cache/ keyed by the case.
+Preparing the flowing state at the case's stiffness from scratch is slow, so it is made at
+s = 0.01 (a larger dt), rotated until the bed flows, then brought to the case's s by raising
+the stiffness geometrically over RAMP_STEPS (≫ t_c, so grains relax quasi-statically), then
+rotated again at that s. The state is cached under build/bench-cache/ keyed by the case.
 """
 from __future__ import annotations
 

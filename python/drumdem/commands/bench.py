@@ -28,7 +28,7 @@ def register(sub):
     p.add_argument("--lengths", default=None,
                    help="L/d of the N-scaling series (each length prepared once), comma-separated ('' to skip); "
                         "default 5,10,20,40 for the default case, none otherwise")
-    p.add_argument("--copies", default="",
+    p.add_argument("--copies", default=None,
                    help="N-scaling series without new preparations: the main case's state stacked K times "
                         "along the axis (L = K × L, N = K × N), comma-separated K, one thread; e.g. 1,2,4,8,16,32")
     p.add_argument("--dry-run", action="store_true",
@@ -124,8 +124,12 @@ def main(args):
             replace(case, L_over_d=L).config()
         except InputError as err:
             raise InputError("--lengths", lengths_text, f"L = {L:g}: {err.rule}") from None
-    copies = _int_list("--copies", args.copies)
-    base = case.config().grain_count()
+    copies = _int_list("--copies", args.copies or "")
+    try:
+        base = case.config().grain_count()
+    except InputError as err:  # the drum the flags make is no drum drumdem can run
+        raise InputError("--R, --L (R/d, L/d)", (case.R_over_d, case.L_over_d), f"{err.key} = {err.value!r}: "
+                         f"{err.rule}") from None
     if args.n is not None:
         try:
             cfg_n = case.config(n_target=args.n)
@@ -137,9 +141,15 @@ def main(args):
              f"(N = {cfg_n.grain_count()}; L = {case.L_over_d:g} d holds {base})"
              + ("; no N-scaling series" if args.backend in ("native", "both", "all") and lengths else ""))
     cfg_main = case.config(n_target=args.n)
-    cfg_main.check_memory()  # a drum that does not fit: one line, before anything is prepared
+
+    def fits(c, what):  # a drum that does not fit: one line naming the flags, before anything is prepared
+        try:
+            c.check_memory()
+        except InputError as err:
+            raise InputError(what, (c["drum"]["R_over_d"], c["drum"]["L_over_d"]), err.rule) from None
+    fits(cfg_main, "--R, --L (R/d, L/d)")
     if copies:
-        replace(case, L_over_d=cfg_main["drum"]["L_over_d"] * max(copies)).config().check_memory()
+        fits(replace(case, L_over_d=cfg_main["drum"]["L_over_d"] * max(copies)).config(), "--copies (R/d, L/d)")
     cases = [(case, args.n)]
     if args.backend in ("native", "both", "all") and lengths and args.n is None:
         cases += [(replace(case, L_over_d=L), None) for L in lengths]
