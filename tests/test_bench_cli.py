@@ -95,7 +95,12 @@ def test_stacked_copies():
     big.restore(st)
     pos = big.positions()
     assert big.n == 3 * n
-    np.testing.assert_allclose(pos[n:2 * n] - [0, 0, cfg.L], eng.positions(), rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(big.velocities()[2 * n:], eng.velocities())
+    p0, v0, w0 = eng.positions(), eng.velocities(), eng.sim.angular_velocities()
+    # copy 0 and 2 translated, copy 1 mirrored about z = 1.5 L (v_z and ω_x, ω_y reversed)
+    np.testing.assert_allclose(pos[2 * n:] - [0, 0, 2 * cfg.L], p0, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(pos[n:2 * n] * [1, 1, -1] + [0, 0, 2 * cfg.L], p0, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(big.velocities()[n:2 * n], v0 * [1, 1, -1])
+    np.testing.assert_array_equal(big.sim.angular_velocities()[n:2 * n], w0 * [-1, -1, 1])
+    np.testing.assert_array_equal(big.velocities()[2 * n:], v0)
     big.step(5)
     assert big.health()["non_finite"] == 0 and big.health()["outside"] == 0

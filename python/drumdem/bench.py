@@ -202,9 +202,12 @@ def rss_bytes() -> int:
 
 def stacked(cfg: RunConfig, state: dict, copies: int) -> tuple[RunConfig, dict]:
     """``copies`` copies of a prepared state stacked along the axis: the drum of length
-    copies × L with the same grains at z, z + L, ... (velocities and spins copied). The
-    inner seams hold no plate, the grains there overlap by at most twice their plate overlap;
-    a warm-up relaxes them. Returns the config and the engine state (internal order: the
+    copies × L holding the grains of copy k in [k L, (k+1) L], every other copy mirrored
+    (z → (k+1) L − (z − k L), v_z → −v_z, ω → (−ω_x, −ω_y, ω_z): the reflection is a symmetry
+    of the drum), so that each seam joins a plate layer to its own mirror image and keeps
+    the axial confinement the plates gave (translated copies would meet two unmatched
+    layers there and the bed, at s = 1 held by overlaps of ~1e-4 d, would relax and lose
+    most of its contacts). Returns the config and the engine state (internal order: the
     first step sorts it), for an N-scaling series that needs no new preparation."""
     if copies == 1:
         return cfg, state
@@ -216,12 +219,18 @@ def stacked(cfg: RunConfig, state: dict, copies: int) -> tuple[RunConfig, dict]:
     big_cfg = case_config(cfg["drum"]["L_over_d"] * copies, cfg["time"]["stiffness"],
                           R_over_d=cfg["drum"]["R_over_d"], omega=cfg["drum"]["omega"],
                           name=cfg["run"]["name"])
+    P, V, W = [], [], []
+    for k in range(copies):
+        p, v, w = pos.copy(), vel.copy(), spin.copy()
+        if k % 2:
+            p[:, 2] = L - p[:, 2]
+            v[:, 2] *= -1
+            w[:, :2] *= -1
+        p[:, 2] += k * L
+        P.append(p), V.append(v), W.append(w)
     big = NativeEngine(big_cfg, threads=1)
-    shift = np.repeat(np.arange(copies) * L, len(rad))
-    P = np.tile(pos, (copies, 1))
-    P[:, 2] += shift
-    big.sim.add_particles(P, np.tile(rad, copies), np.tile(kinds, copies), np.tile(vel, (copies, 1)))
-    big.sim.set_angular_velocities(np.tile(spin, (copies, 1)))
+    big.sim.add_particles(np.vstack(P), np.tile(rad, copies), np.tile(kinds, copies), np.vstack(V))
+    big.sim.set_angular_velocities(np.vstack(W))
     return big_cfg, big.state()
 
 
