@@ -79,6 +79,25 @@ def test_run_writes_every_output(reference_run):
               "snapshots.pvd", "drum.pvd", "side_view.png", "profile.png"):
         assert (out / f).is_file(), f
     assert len(list((out / "snapshots").glob("grains_*.vtu"))) == 2
+    try:  # the snapshots as VTK reads them: every documented array, the time of the .pvd
+        from vtkmodules.util.numpy_support import vtk_to_numpy
+        from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
+    except ImportError:
+        pass
+    else:
+        import xml.etree.ElementTree as ET
+
+        from drumdem.output import GRAIN_ARRAYS
+        for ds in ET.parse(out / "snapshots.pvd").getroot().iter("DataSet"):
+            r = vtkXMLUnstructuredGridReader()
+            r.SetFileName(str(out / ds.get("file")))
+            r.Update()
+            g = r.GetOutput()
+            pd = g.GetPointData()
+            assert [pd.GetArrayName(i) for i in range(pd.GetNumberOfArrays())] == [a for a, *_ in GRAIN_ARRAYS]
+            t = vtk_to_numpy(g.GetFieldData().GetArray("TimeValue"))[0]
+            assert float(ds.get("timestep")) == pytest.approx(t, rel=1e-9)
+            assert vtk_to_numpy(pd.GetArray("contact_count")).mean() > 2   # a settled, flowing bed
     assert not (out / "checkpoint.npz").exists()
     rec = json.loads((out / "run.json").read_text())
     for k in ("config", "derived", "code", "engine", "machine", "timings", "diagnostics", "fill_fraction"):
