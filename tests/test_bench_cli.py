@@ -35,6 +35,7 @@ def one_line_error(r, *needles):
     (("--case", "paper40", "--n", "1000"), ("--n = 1000", "R = 40 d", "must be >")),
     (("--copies", "1,x"), ("--copies", "integers")),
     (("--copies", "0"), ("--copies", "[1, 1024]")),
+    (("--repeat", "0"), ("--repeat = 0", "[1, 100]")),
     (("--case", "paper40", "--backend", "yade"), ("--backend = 'yade'", "--backend native")),
     (("--R", "1500", "--L", "20"), ("--R, --L", "memory")),
     (("--R", "1500", "--L", "10000"), ("--R, --L", "measure.bin_width_d")),

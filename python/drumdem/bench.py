@@ -191,6 +191,19 @@ def time_steps(engine, steps: int, warmup: int):
     return sec, d0, engine.diagnostics()
 
 
+def _release_freed_memory():
+    """Hand the memory freed so far back to the system (glibc malloc_trim), so that an RSS
+    difference measures what is allocated after it, not what reused freed pages."""
+    import ctypes
+    import gc
+
+    gc.collect()
+    try:
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def rss_bytes() -> int:
     """This process's resident set size now [bytes] (Linux /proc/self/statm), 0 elsewhere."""
     try:
@@ -237,11 +250,10 @@ def stacked(cfg: RunConfig, state: dict, copies: int) -> tuple[RunConfig, dict]:
 def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: int = 200,
                  dt: float = DT) -> dict:
     """Time ``steps`` steps of the state at ``threads`` threads, after ``warmup``; records the
-    memory per grain as the growth of this process's RSS from before the engine was made to
-    after the timed steps, divided by N (engine arrays, Verlet list, pair buffers)."""
-    import gc
-
-    gc.collect()
+    memory per grain as the growth of this process's RSS from before the engine was made
+    (freed memory handed back first) to after the timed steps, divided by N (engine arrays,
+    Verlet list, pair buffers)."""
+    _release_freed_memory()
     rss0 = rss_bytes()
     eng = NativeEngine(cfg, threads=threads)
     p = eng.sim.params

@@ -31,6 +31,9 @@ def register(sub):
     p.add_argument("--copies", default=None,
                    help="N-scaling series without new preparations: the main case's state stacked K times "
                         "along the axis (L = K × L, N = K × N), comma-separated K, one thread; e.g. 1,2,4,8,16,32")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="time each --copies point this many times, round robin over the series, and keep the "
+                        "fastest (the least disturbed by other processes on a shared machine); default 1")
     p.add_argument("--dry-run", action="store_true",
                    help="print the cases, their N, whether their flowing state is cached and what preparing "
                         "it costs, then stop")
@@ -125,6 +128,8 @@ def main(args):
         except InputError as err:
             raise InputError("--lengths", lengths_text, f"L = {L:g}: {err.rule}") from None
     copies = _int_list("--copies", args.copies or "")
+    if not 1 <= args.repeat <= 100:
+        raise InputError("--repeat", args.repeat, "must be in [1, 100]")
     try:
         base = case.config().grain_count()
     except InputError as err:  # the drum the flags make is no drum drumdem can run
@@ -205,11 +210,20 @@ def main(args):
                 cl, st = prepared_state(log=log, case=c, threads=min(threads))
                 show(dict(bench_native(cl, st, args.steps, 1, dt=c.run_dt(cl)), series="scaling", case=c.name))
         if copies:
-            log(f"N scaling by stacked copies of the main case (1 thread, {args.steps} steps each):")
+            log(f"N scaling by stacked copies of the main case (1 thread, {args.steps} steps each"
+                + (f", fastest of {args.repeat} rounds" if args.repeat > 1 else "") + "):")
+            states = {k: stacked(cfg, state, k) for k in copies}
+            best = {}
+            for _ in range(args.repeat):
+                for k in copies:
+                    ck, st = states[k]
+                    r = dict(bench_native(ck, st, args.steps, 1, dt=dt), series="copies", copies=k, case=case.name)
+                    if k not in best or r["seconds"] < best[k]["seconds"]:
+                        best[k] = dict(r, rounds=args.repeat,
+                                       rss_bytes_per_grain=max(r["rss_bytes_per_grain"] or 0,
+                                                               best.get(k, {}).get("rss_bytes_per_grain") or 0) or None)
             for k in copies:
-                ck, st = stacked(cfg, state, k)
-                show(dict(bench_native(ck, st, args.steps, 1, dt=dt), series="copies", copies=k, case=case.name))
-                del st
+                show(best[k])
     if args.backend in ("yade", "both", "all"):
         from ..backends.yade_bench import bench_yade
 
