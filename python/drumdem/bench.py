@@ -180,15 +180,19 @@ def prepared_state(L_over_d: float = 10.0, n_target=None, log=print, threads=Non
     return cfg, state
 
 
-def time_steps(engine, steps: int, warmup: int):
+def time_steps(engine, steps: int, warmup: int, cpu: bool = False):
     """``warmup`` untimed steps, then ``steps`` timed ones on any engine of the common
-    interface (drumdem.engine). Returns (seconds, diagnostics before, diagnostics after)."""
+    interface (drumdem.engine). Returns (seconds, diagnostics before, diagnostics after), and
+    with ``cpu`` also this process's CPU seconds over the timed steps (an in-process engine:
+    on a loaded machine the wall clock also counts the time other processes held the core)."""
     engine.step(warmup)
     d0 = engine.diagnostics()
+    c0 = time.process_time()
     t0 = time.perf_counter()
     engine.step(steps)
     sec = time.perf_counter() - t0
-    return sec, d0, engine.diagnostics()
+    cpu_sec = time.process_time() - c0
+    return (sec, d0, engine.diagnostics(), cpu_sec) if cpu else (sec, d0, engine.diagnostics())
 
 
 def _release_freed_memory():
@@ -261,11 +265,12 @@ def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: 
     eng.sim.params = p
     eng.restore(state)
     eng.set_omega(cfg["drum"]["omega"])
-    sec, d0, d1 = time_steps(eng, steps, warmup)
+    sec, d0, d1, cpu = time_steps(eng, steps, warmup, cpu=True)
     n = eng.n
     rss = rss_bytes() - rss0
     return {"backend": "native", "threads": threads, "n": n, "steps": steps, "seconds": sec,
             "particle_steps_per_s": n * steps / sec, "ns_per_particle_step": 1e9 * sec / (n * steps),
+            "cpu_seconds": cpu, "cpu_ns_per_particle_step": 1e9 * cpu / (n * steps * threads),
             "rss_bytes_per_grain": rss / n if rss0 else None, "dt": dt,
             "R_over_d": cfg["drum"]["R_over_d"], "omega": cfg["drum"]["omega"],
             "stiffness": cfg["time"]["stiffness"],

@@ -33,7 +33,7 @@ def register(sub):
                         "along the axis (L = K × L, N = K × N), comma-separated K, one thread; e.g. 1,2,4,8,16,32")
     p.add_argument("--repeat", type=int, default=1,
                    help="time each --copies point this many times, round robin over the series, and keep the "
-                        "fastest (the least disturbed by other processes on a shared machine); default 1")
+                        "one of least CPU time (the least disturbed by other processes on a shared machine); default 1")
     p.add_argument("--dry-run", action="store_true",
                    help="print the cases, their N, whether their flowing state is cached and what preparing "
                         "it costs, then stop")
@@ -189,6 +189,7 @@ def main(args):
         log(f"  {r['backend']:7s} threads={r['threads']}  N={r['n']:6d}  steps={r['steps']}  "
             f"{r['seconds']:8.2f} s  {r['particle_steps_per_s']:.3e} particle-steps/s"
             + (f"  {r['ns_per_particle_step']:.1f} ns/particle-step" if "ns_per_particle_step" in r else "")
+            + (f" ({r['cpu_ns_per_particle_step']:.1f} ns of CPU per thread)" if "cpu_ns_per_particle_step" in r else "")
             + (f"  {mem:.0f} B/grain (RSS delta)" if mem else ""))
 
     if args.backend in ("lammps", "all"):  # fail before the native timings if LAMMPS cannot run
@@ -218,7 +219,7 @@ def main(args):
                 for k in copies:
                     ck, st = states[k]
                     r = dict(bench_native(ck, st, args.steps, 1, dt=dt), series="copies", copies=k, case=case.name)
-                    if k not in best or r["seconds"] < best[k]["seconds"]:
+                    if k not in best or r["cpu_seconds"] < best[k]["cpu_seconds"]:
                         best[k] = dict(r, rounds=args.repeat,
                                        rss_bytes_per_grain=max(r["rss_bytes_per_grain"] or 0,
                                                                best.get(k, {}).get("rss_bytes_per_grain") or 0) or None)
