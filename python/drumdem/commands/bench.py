@@ -89,6 +89,35 @@ def _int_list(flag, text):
     return vals
 
 
+def measured_rate(seconds=0.3) -> float:
+    """Particle-steps per second of this machine now, one thread: a cubic lattice of 2 000-odd
+    touching grains in a small drum at s = 0.01, stepped for ``seconds`` of wall clock (so a
+    machine shared with other processes shows as slower); scales the preparation estimate."""
+    import time
+
+    import numpy as np
+
+    from ..bench import SOFT, case_config
+    from ..engine import NativeEngine
+
+    cfg = case_config(6.0, SOFT, R_over_d=12.0, omega=0.4)
+    d = cfg.d
+    g = np.arange(-cfg.R + d, cfg.R - d, d)
+    x, y, z = np.meshgrid(g, g[g < 0], np.arange(d / 2, cfg.L - d / 2 + 1e-12, d), indexing="ij")
+    pos = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    pos = pos[np.hypot(pos[:, 0], pos[:, 1]) < cfg.R - d]
+    eng = NativeEngine(cfg, threads=1)
+    eng.sim.add_particles(pos, np.full(len(pos), d / 2), np.zeros(len(pos), np.uint8))
+    eng.step(20)
+    n, t0 = 0, time.perf_counter()
+    while True:
+        eng.step(20)
+        n += 20
+        sec = time.perf_counter() - t0
+        if sec >= seconds:
+            return eng.n * n / sec
+
+
 def main(args):
     import os
 
@@ -159,14 +188,17 @@ def main(args):
     if args.backend in ("native", "both", "all") and lengths and args.n is None:
         cases += [(replace(case, L_over_d=L), None) for L in lengths]
     todo = {}
+    rate = None
     for c, n in cases:
         path = cache_path(n_target=n, case=c)
         if not path.exists():
-            todo.setdefault(path, preparation_estimate(n_target=n, case=c))
+            if rate is None:  # this machine's speed now, for the estimate (a fraction of a second)
+                rate = measured_rate()
+            todo.setdefault(path, preparation_estimate(n_target=n, case=c, rate=rate))
     if args.dry_run:
         for c, n in cases:
             path = cache_path(n_target=n, case=c)
-            est = preparation_estimate(n_target=n, case=c)
+            est = preparation_estimate(n_target=n, case=c, rate=rate or measured_rate())
             state = "cached" if path.exists() else (f"to prepare: about {est['seconds'] / 60:.0f} min "
                                                     f"(up to {est['seconds_max'] / 60:.0f} min)")
             print(f"bench: {c.name} {c.describe(n)}  N = {est['n']}  {state}  ({path})")
@@ -179,7 +211,7 @@ def main(args):
         note(f"bench: first run of {len(ests)} case(s): preparing their flowing states (N = "
              f"{', '.join(str(e['n']) for e in ests)}; kept in {CACHE} for later runs) takes about "
              f"{sum(e['seconds'] for e in ests) / 60:.0f} min (up to {sum(e['seconds_max'] for e in ests) / 60:.0f} "
-             f"min if settling is slow; at {ests[0]['rate']:.0e} particle-steps/s)")
+             f"min if settling is slow; at {ests[0]['rate']:.2g} particle-steps/s, this machine's speed measured now)")
     log = (lambda m: None) if args.json else print
     runs = []
 
