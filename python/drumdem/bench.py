@@ -27,8 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from . import stages
 from .config import RunConfig
 from .engine import NativeEngine
+from .physics import G, scale_gamma_n, scale_kn
 
 CACHE = Path(__file__).resolve().parents[2] / "build" / "bench-cache"
 DT = 5e-6
@@ -93,13 +95,9 @@ def _set_stiffness(engine: NativeEngine, stiff: list, s: float, dt: float):
     from . import _drumdem as E
 
     def scaled(c):
-        return E.ContactParams(s * c.kn, math.sqrt(s) * c.gamma_n, c.gamma_t, c.mu, s * c.kt)
+        return E.ContactParams(scale_kn(s, c.kn), scale_gamma_n(s, c.gamma_n), c.gamma_t, c.mu, scale_kn(s, c.kt))
 
-    p = engine.sim.params
-    p.grain = [scaled(c) for c in stiff[0]]
-    p.wall = [scaled(c) for c in stiff[1]]
-    p.dt = dt
-    engine.sim.params = p
+    engine.set_contacts([scaled(c) for c in stiff[0]], [scaled(c) for c in stiff[1]], dt)
 
 
 # the preparation below: settle (checks every 0.02 s, at most 400), 1.5 s of rotation at
@@ -155,13 +153,9 @@ def prepared_state(L_over_d: float = 10.0, n_target=None, log=print, threads=Non
     log(f"bench: preparing a flowing drum, N = {cfg.grain_count()} (once; cached in {CACHE}): "
         f"about {est['seconds'] / 60:.0f} min")
     eng = NativeEngine(soft, threads=threads)
-    eng.fill(soft["run"]["seed"])
-    ke_limit = 1e-4 * soft.masses()[0] * 9.81 * soft.d
-    for _ in range(SETTLE_CHECKS):
-        if eng.diagnostics()["kinetic_energy"] / eng.n < ke_limit:
-            break
-        eng.advance(SETTLE_CHECK)
-    eng.set_omega(case.omega)
+    stages.fill(eng, soft)
+    stages.settle(eng, stages.settle_limit(soft, 1e-4), SETTLE_CHECK, math.inf, max_checks=SETTLE_CHECKS)
+    stages.spin(eng, case.omega, reset_overlap=False)
     eng.advance(spin_soft(case))  # rotate until the surface reaches the dynamic angle and flows
     # ramp to the case's s at its time step: s_k = SOFT (s/SOFT)^(k/K)
     ramp_steps, chunks = RAMP_STEPS, 100
@@ -230,7 +224,7 @@ def stacked(cfg: RunConfig, state: dict, copies: int) -> tuple[RunConfig, dict]:
         return cfg, state
     one = NativeEngine(cfg, threads=1)
     one.restore(state)
-    pos, vel, spin = one.positions(), one.velocities(), one.sim.angular_velocities()
+    pos, vel, spin = one.positions(), one.velocities(), one.angular_velocities()
     rad, kinds = one.radii(), one.kinds()
     L = cfg.L
     big_cfg = case_config(cfg["drum"]["L_over_d"] * copies, cfg["time"]["stiffness"],
@@ -246,8 +240,7 @@ def stacked(cfg: RunConfig, state: dict, copies: int) -> tuple[RunConfig, dict]:
         p[:, 2] += k * L
         P.append(p), V.append(v), W.append(w)
     big = NativeEngine(big_cfg, threads=1)
-    big.sim.add_particles(np.vstack(P), np.tile(rad, copies), np.tile(kinds, copies), np.vstack(V))
-    big.sim.set_angular_velocities(np.vstack(W))
+    big.add_grains(np.vstack(P), np.tile(rad, copies), np.tile(kinds, copies), np.vstack(V), np.vstack(W))
     return big_cfg, big.state()
 
 
@@ -260,9 +253,8 @@ def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: 
     _release_freed_memory()
     rss0 = rss_bytes()
     eng = NativeEngine(cfg, threads=threads)
-    p = eng.sim.params
-    p.dt, p.omega = dt, cfg["drum"]["omega"]
-    eng.sim.params = p
+    eng.set_dt(dt)
+    eng.set_omega(cfg["drum"]["omega"])
     eng.restore(state)
     eng.set_omega(cfg["drum"]["omega"])
     sec, d0, d1, cpu = time_steps(eng, steps, warmup, cpu=True)

@@ -18,7 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["SIndex", "line_slope", "s_index", "shape_metrics", "SHAPE_KEYS", "block_mean", "steady_state", "model_s_index", "predicted_s_index",
+from .physics import G
+
+__all__ = ["SIndex", "line_slope", "s_index", "shape_metrics", "SHAPE_KEYS", "block_mean", "steady_state", "model_s_index",
            "collapse_spread", "collapse_separation", "collapse", "pairwise_rms", "MeasuredShear", "measured_shear"]
 
 CENTER = 0.25       # |x̃| ≤ CENTER: the window of s_c
@@ -260,12 +262,6 @@ def model_s_index(model, x0=0.0, y0=0.0, *, center=CENTER, edge=EDGE, n_nodes=48
     return sc / se - 1.0
 
 
-def predicted_s_index(mu_i, mu_w, lam, a=1.0, x0=0.0, y0=0.0, **windows):
-    """Model S index for μ_i, μ_w, Λ (and a) of Eq. 7, surface through (x0, y0) [R]."""
-    from .model import LambdaModel
-    return model_s_index(LambdaModel(mu_i, mu_w, lam, a), x0, y0, **windows)
-
-
 def _common_grid(profiles, x_max, n_grid):
     lo, hi = -x_max, x_max
     for p in profiles:
@@ -357,7 +353,7 @@ class MeasuredShear:
     lambda_a: float
 
 
-def measured_shear(x_over_R, h, shear_rate, *, d, lam, g=9.81, x_max=SHEAR_X_MAX) -> MeasuredShear:
+def measured_shear(x_over_R, h, shear_rate, *, d, lam, g=G, x_max=SHEAR_X_MAX) -> MeasuredShear:
     """:class:`MeasuredShear` from flowing-layer columns (flow_layer.csv: x/R, h [m], γ̇ [1/s])."""
     x, hh, gd = (np.asarray(v, float) for v in (x_over_R, h, shear_rate))
     ok = (np.abs(x) <= x_max) & np.isfinite(hh) & np.isfinite(gd) & (gd > 0)

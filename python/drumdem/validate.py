@@ -27,15 +27,15 @@ import time
 import numpy as np
 
 from . import _drumdem
+from .config import RunConfig
+from .physics import D, G, SMALL_RATIO, contact_time, damping_ratio, pair_masses, restitution, sphere_mass
 
 __all__ = ["D", "G", "PAIRS", "contact_ode", "analytic_restitution", "analytic_contact_time",
            "pair_mass", "collide", "check_restitution", "check_contact_time", "slide",
            "check_slide_plate", "check_slide_cylinder", "dense_packing", "energy_run",
            "check_energy_drift", "CHECKS", "run_all"]
 
-D = 0.008          # reference grain diameter d [m] (docs/physics.md)
-SMALL = 0.8        # small-grain diameter / d (docs/physics.md, grains)
-G = 9.81           # gravity [m/s²]
+SMALL = SMALL_RATIO  # small-grain diameter / d (docs/physics.md, grains); D, G: drumdem.physics
 PAIRS = ("dd", "ds", "ss", "dwall", "swall")
 
 TOL_RESTITUTION = 5e-3   # relative
@@ -50,29 +50,25 @@ TOL_ENERGY = 1e-5        # relative secular drift
 def grain_mass(diameter, density=None):
     """Mass of a sphere of that diameter [kg] (default density: the SimParams default)."""
     rho = _drumdem.SimParams().density if density is None else density
-    return rho * math.pi / 6.0 * diameter ** 3
+    return sphere_mass(rho, diameter)
 
 
 def pair_mass(pair, density=None):
     """Effective mass m_eff of a contact kind [kg]: m_i m_j/(m_i + m_j), or m_i on a wall."""
-    md, ms = grain_mass(D, density), grain_mass(SMALL * D, density)
-    return {"dd": md / 2, "ds": md * ms / (md + ms), "ss": ms / 2, "dwall": md, "swall": ms}[pair]
+    return pair_masses(grain_mass(D, density), grain_mass(SMALL * D, density))[pair]
 
 
-def _zeta(kn, gamma_n, m_eff):
-    return gamma_n / (2.0 * math.sqrt(kn * m_eff))
+_zeta = damping_ratio
 
 
 def analytic_restitution(kn, gamma_n, m_eff):
     """e_n = exp(−πζ/sqrt(1−ζ²)) of the unclipped linear spring–dashpot (docs/physics.md, contact law)."""
-    z = _zeta(kn, gamma_n, m_eff)
-    return math.exp(-math.pi * z / math.sqrt(1.0 - z * z))
+    return restitution(damping_ratio(kn, gamma_n, m_eff))
 
 
 def analytic_contact_time(kn, gamma_n, m_eff):
     """t_c = π/sqrt(k_n/m_eff (1−ζ²)) [s] (docs/physics.md, time integration)."""
-    z = _zeta(kn, gamma_n, m_eff)
-    return math.pi / math.sqrt(kn / m_eff * (1.0 - z * z))
+    return contact_time(kn, m_eff, damping_ratio(kn, gamma_n, m_eff))
 
 
 def contact_ode(kn, gamma_n, m_eff, clip, v0=1.0):
@@ -151,7 +147,7 @@ def _contact_constants(p, pair):
     return p.wall[1] if pair.endswith("wall") else p.grain[{"dd": 0, "ds": 1, "ss": 2}[pair]]
 
 
-def collide(pair, clip, steps_per_contact=1000, v0=0.1, refine=100, threads=1):
+def collide(pair, clip, steps_per_contact=1000, v0=0.1, refine=100, threads=1, params=None):
     """One head-on collision in the engine, no gravity, paper constants.
 
     Grains: ``i`` on the x axis moving +x, ``j`` beside it at +x moving −x, approach speed
@@ -163,10 +159,13 @@ def collide(pair, clip, steps_per_contact=1000, v0=0.1, refine=100, threads=1):
 
     Returns a dict: ``restitution`` (ratio of the normal relative speeds after/before),
     ``contact_time`` [s] (the time with overlap > 0), ``dt``, ``steps``, ``max_overlap`` [m].
+
+    ``params``: the SimParams to start from instead of the defaults (``_params(threads)``),
+    e.g. another tangential law (drumdem.backends.yade_checks); it is modified in place.
     """
     ri, ki, rj, kj = _pair_geometry(pair)
     wall = rj is None
-    p = _params(threads)
+    p = _params(threads) if params is None else params
     p.gravity = [0.0, 0.0, 0.0]
     p.clip = bool(clip)
     p.cylinder = False
@@ -273,7 +272,7 @@ def check_contact_time(threads=1, **kw):
 # Sliding on a moving wall
 
 def slide(wall, omega=None, wall_speed=0.5, mu=None, window=(0.002, 0.012), dt=2e-6,
-          threads=1, sample_every=10):
+          threads=1, sample_every=10, params=None):
     """A ``d`` grain with rotations blocked starts at rest, at the equilibrium overlap
     ``δ = m g/k_n``, on a wall moving under it, and slides.
 
@@ -291,8 +290,9 @@ def slide(wall, omega=None, wall_speed=0.5, mu=None, window=(0.002, 0.012), dt=2
     Returns a dict: ``accel`` [m/s²], ``expected`` (μ g), ``accel_vector`` (mean
     acceleration over the window, [m/s²]), ``slip_min`` [m/s], ``slip_viscous`` (μ m g/γ_t),
     ``omega``, ``max_tangential_speed`` [m/s], ``direction`` (ê at the start),
-    ``velocity_end``, ``position_end``, ``overlap`` (the initial δ = m g/k_n [m])."""
-    p = _params(threads)
+    ``velocity_end``, ``position_end``, ``overlap`` (the initial δ = m g/k_n [m]).
+    ``params``: the SimParams to start from instead of the defaults, as in :func:`collide`."""
+    p = _params(threads) if params is None else params
     p.block_rotations = True
     p.dt = dt
     r = D / 2
@@ -556,8 +556,6 @@ STICK_RECORD_STEPS = 2000
 
 
 def _stick_params(stiffness, threads=1, slip_cap=True):
-    from .config import RunConfig
-
     cfg = RunConfig({"time": {"stiffness": float(stiffness)}})
     p = cfg.sim_params(threads=threads)
     p.slip_cap = bool(slip_cap)

@@ -107,7 +107,7 @@ def measured_rate(seconds=0.3) -> float:
     pos = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
     pos = pos[np.hypot(pos[:, 0], pos[:, 1]) < cfg.R - d]
     eng = NativeEngine(cfg, threads=1)
-    eng.sim.add_particles(pos, np.full(len(pos), d / 2), np.zeros(len(pos), np.uint8))
+    eng.add_grains(pos, np.full(len(pos), d / 2), np.zeros(len(pos), np.uint8))
     eng.step(20)
     n, t0 = 0, time.perf_counter()
     while True:
