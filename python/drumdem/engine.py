@@ -12,6 +12,9 @@ difference between two backends:
     .set_omega(omega)                  drum rotation rate [rad/s]
     .time, .dt, .n, .steps             simulated time [s], time step [s], grain count, steps
     .positions() .velocities() .angular_velocities() .radii() .kinds()   numpy arrays, id order
+    .masses() (optional)               numpy array [kg], id order (snapshots; else from the config)
+    .contact_forces() (optional, native)  net contact force per grain [N]: the last step's
+                                       force minus m g (snapshots)
     .diagnostics() -> dict             kinetic_energy, max_overlap, max_overlap_seen,
                                        contacts, outside (grain centres out of the drum)
     .health() -> dict                  read-only: non_finite, outside, max_overlap_seen (the
@@ -176,6 +179,15 @@ class Engine(abc.ABC):
         −2 plate z = 0, −3 plate z = L), F_n, F_t[3] (on i), v_t[3] (slip of i), sliding."""
         raise NotImplementedError(f"the {self.name} engine does not list its contacts")
 
+    def masses(self) -> np.ndarray:
+        """Grain masses [kg], id order (snapshots; where an engine has none, the snapshot
+        takes them from the config's density)."""
+        raise NotImplementedError(f"the {self.name} engine does not give its masses")
+
+    def contact_forces(self) -> np.ndarray:
+        """Net contact force per grain [N], id order, as the last step integrated it."""
+        raise NotImplementedError(f"the {self.name} engine does not give its contact forces")
+
     @abc.abstractmethod
     def state(self) -> dict: ...
 
@@ -260,6 +272,17 @@ class NativeEngine(Engine):
     def set_velocities(self, v):
         self.sim.set_velocities(v)
 
+    def add_grains(self, positions, radii, kinds, velocities=None, angular_velocities=None) -> int:
+        """Add grains as given (no overlap check): the bench's stacked copies and calibration
+        lattice. Returns the number added."""
+        n = self.sim.add_particles(np.asarray(positions, float), np.asarray(radii, float),
+                                   np.asarray(kinds, np.uint8), velocities)
+        if angular_velocities is not None:
+            w = self.sim.angular_velocities()
+            w[-len(radii):] = angular_velocities
+            self.sim.set_angular_velocities(w)
+        return n
+
     def contacts(self) -> np.ndarray:
         return np.asarray(self.sim.contacts())
 
@@ -278,6 +301,16 @@ class NativeEngine(Engine):
         p = self.sim.params
         p.dt = dt
         self.sim.params = p
+
+    def masses(self):
+        return self.sim.masses()
+
+    def contact_forces(self):
+        """Net contact force per grain [N] (id order): the force of the last step minus
+        gravity, m g — grains and walls, as the step integrated it (its dashpots saw the
+        half-step velocities of velocity Verlet)."""
+        p = self.sim.params
+        return self.sim.forces() - self.sim.masses()[:, None] * np.asarray(p.gravity, dtype=float)
 
     def diagnostics(self) -> dict:
         return dict(self.sim.diagnostics())
