@@ -41,11 +41,11 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from . import _drumdem, physics
 from .errors import InputError
 from .fileio import finite_or_none
+from .fit import FitResult, least_squares_fit
 from .metrics import model_s_index, s_index, shape_metrics
 from .model import SurfaceProfile
 
@@ -241,58 +241,22 @@ class InertialModel:
 
 
 @dataclass
-class InertialFitResult:
-    """Outcome of :func:`fit_inertial_profile` (as :class:`drumdem.fit.FitResult`).
+class InertialFitResult(FitResult):
+    """Outcome of :func:`fit_inertial_profile`: a :class:`drumdem.fit.FitResult` (values and
+    errors of "mu_i", "mu_w", "y0"; fixed: Λ, J, a, ω̂, the fill or ỹ0) whose model is the
+    fitted :class:`InertialModel`, plus correlation (the parameters' correlation matrix, order
+    of ``names``) and degeneracies (sentences naming what one profile cannot separate)."""
 
-    values / errors: fitted parameters and their 1σ errors ("mu_i", "mu_w", "y0");
-    correlation: their correlation matrix (order of ``names``); fixed: the held values
-    (Λ, J, a, ω̂, the fill or ỹ0); degeneracies: sentences naming what one profile cannot
-    separate; model: the fitted :class:`InertialModel`; y0: its start height at x̃ = 0.
-    """
-
-    names: list
-    values: dict
-    errors: dict
-    fixed: dict
-    covariance: np.ndarray
-    correlation: np.ndarray
-    chi2: float
-    dof: int
-    reduced_chi2: float
-    residual_rms: float
-    n_points: int
-    x_max: float
-    errors_scaled: bool
-    success: bool
-    message: str
-    degeneracies: list
-    model: InertialModel = field(repr=False)
-    y0: float = 0.0
-    s_index_data: object = None
-    s_index_model: float = None
-
-    @property
-    def beta(self):
-        return self.model.beta
+    correlation: np.ndarray = None
+    degeneracies: list = field(default_factory=list)
 
     def as_dict(self):
         num = finite_or_none
-        s = self.s_index_data
-        return {
-            "model": "inertial",
-            "values": {k: num(v) for k, v in self.values.items()},
-            "errors": {k: num(v) for k, v in self.errors.items()},
-            "correlation": [[num(c) for c in row] for row in self.correlation],
-            "names": list(self.names),
-            "fixed": {k: num(v) for k, v in self.fixed.items()},
-            "beta": num(self.beta), "inertia": num(self.model.inertia), "y0": num(self.y0),
-            "chi2": num(self.chi2), "dof": self.dof, "reduced_chi2": num(self.reduced_chi2),
-            "residual_rms": num(self.residual_rms), "n_points": self.n_points,
-            "x_max": self.x_max, "errors_scaled": self.errors_scaled, "success": self.success,
-            "message": self.message, "degeneracies": list(self.degeneracies),
-            "s_index_model": num(self.s_index_model),
-            "s_index_data": None if s is None else {"value": num(s.value), "error": num(s.error)},
-        }
+        d = {"model": "inertial", **super().as_dict()}
+        d.update(correlation=[[num(c) for c in row] for row in self.correlation],
+                 names=list(self.names), inertia=num(self.model.inertia), y0=num(self.y0),
+                 degeneracies=list(self.degeneracies))
+        return d
 
 
 def _degeneracies(lam, inertia, a, omega_ratio, fit_mu_w, offset):
@@ -415,16 +379,9 @@ def fit_inertial_profile(x, y, sigma=None, *, lam, inertia, a=1.0, omega_ratio=1
             # a large, flat residual steers the least squares back.
             return np.full(x.size, penalty)
 
-    res = least_squares(residuals, p0, jac="3-point", bounds=(lower, upper), method="trf",
-                        x_scale="jac", xtol=1e-12, ftol=1e-12, gtol=1e-12)
-    chi2 = float(np.sum(res.fun**2))
-    dof = int(x.size - len(names))
-    red = chi2 / dof
-    J = res.jac
-    cov = np.linalg.pinv(J.T @ J)
-    scaled = (sigma is None or red > 1.0) if scale_errors == "auto" else bool(scale_errors)
-    if scaled:
-        cov = cov * red
+    res, chi2, dof, red, cov, scaled = least_squares_fit(
+        residuals, p0, lower, upper, x.size, len(names), unit_weights=sigma is None,
+        scale_errors=scale_errors)
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov / np.outer(sd, sd)
