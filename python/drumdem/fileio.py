@@ -37,10 +37,12 @@ def current_umask() -> int:
 
 
 @contextlib.contextmanager
-def atomic_open(path, mode="w", **kwargs):
-    """Open a temporary file next to ``path`` for writing; on a clean exit flush, fsync and
-    ``os.replace`` it onto ``path``; on an exception delete it. mode 'w' (text, UTF-8,
-    newline='\\n' unless given) or 'wb'."""
+def atomic_path(path):
+    """Yield the name of a temporary file next to ``path`` (mode from the umask: mkstemp's
+    0600 would make results unreadable to others, 0644 under umask 022 like any file the
+    user makes); on a clean exit fsync it and ``os.replace`` it onto ``path`` (then fsync the
+    folder: the rename itself durable, POSIX); on an exception delete it. For a writer that
+    takes a file name (VTK's); :func:`atomic_open` gives a file object."""
     path = os.fspath(path)
     directory = os.path.dirname(os.path.abspath(path))
     try:
@@ -49,19 +51,14 @@ def atomic_open(path, mode="w", **kwargs):
     except OSError as err:
         raise WriteError(path, err, kept=os.path.exists(path)) from err
     try:
-        # mkstemp creates 0600; a result file gets the mode open() would give it (0644
-        # under umask 022), like any other file the user makes
         os.fchmod(fd, 0o666 & ~current_umask())
-        if "b" in mode:
-            f = os.fdopen(fd, mode)
-        else:
-            kwargs.setdefault("encoding", "utf-8")
-            kwargs.setdefault("newline", "\n")
-            f = os.fdopen(fd, mode, **kwargs)
-        with f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
+        os.close(fd)
+        yield tmp
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException as err:
         with contextlib.suppress(OSError):
@@ -72,12 +69,25 @@ def atomic_open(path, mode="w", **kwargs):
         if cause is not None:
             raise WriteError(path, cause, kept=os.path.exists(path)) from err
         raise
-    with contextlib.suppress(OSError):  # make the rename itself durable (POSIX)
+    with contextlib.suppress(OSError):
         dfd = os.open(directory, os.O_RDONLY)
         try:
             os.fsync(dfd)
         finally:
             os.close(dfd)
+
+
+@contextlib.contextmanager
+def atomic_open(path, mode="w", **kwargs):
+    """Open a temporary file next to ``path`` for writing (:func:`atomic_path`); on a clean
+    exit it replaces ``path``, on an exception it is deleted. mode 'w' (text, UTF-8,
+    newline='\\n' unless given) or 'wb'."""
+    if "b" not in mode:
+        kwargs.setdefault("encoding", "utf-8")
+        kwargs.setdefault("newline", "\n")
+    with atomic_path(path) as tmp:
+        with open(tmp, mode, **kwargs) as f:
+            yield f
 
 
 def jsonable(v):

@@ -13,17 +13,14 @@ no comments).
 from __future__ import annotations
 
 import base64
-import contextlib
 import io
 import math
 import os
-import tempfile
 import xml.sax.saxutils as _sax
 
 import numpy as np
 
-from .errors import WriteError, os_cause
-from .fileio import atomic_open, current_umask
+from .fileio import atomic_open, atomic_path, current_umask  # noqa: F401 (re-exported)
 from .fileio import fmt_number as _num
 from .fileio import write_rows
 from .profile_csv import PROFILE_CSV_COLUMNS, write_profile_csv  # noqa: F401 (the run folder's writers)
@@ -42,46 +39,6 @@ LAYER_CSV_COLUMNS = ("x_over_R", "y_surf_over_R", "phi", "tan_phi", "h", "h_over
 
 
 _write_rows = write_rows
-
-
-@contextlib.contextmanager
-def atomic_path(path):
-    """``atomic_open`` for a writer that takes a file name (VTK's): yields the name of a
-    temporary file next to ``path`` (mode from the umask); on a clean exit fsyncs it and
-    ``os.replace``s it onto ``path``, on an exception deletes it. A failed write raises
-    WriteError naming ``path``, as atomic_open does."""
-    path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    try:
-        fd, tmp = tempfile.mkstemp(dir=directory, prefix="." + os.path.basename(path) + ".",
-                                   suffix=".tmp")
-    except OSError as err:
-        raise WriteError(path, err, kept=os.path.exists(path)) from err
-    try:
-        os.fchmod(fd, 0o666 & ~current_umask())
-        os.close(fd)
-        yield tmp
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException as err:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        cause = os_cause(err)
-        if cause is not None:
-            raise WriteError(path, cause, kept=os.path.exists(path)) from err
-        raise
-    with contextlib.suppress(OSError):
-        dfd = os.open(directory, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-
-
 
 
 def write_surface_xz_csv(path, profile):
