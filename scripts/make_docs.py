@@ -4,7 +4,7 @@ docs/config.md (from the schema in python/drumdem/config.py) and the option tabl
 docs/commands.md (from the argparse parsers of python/drumdem/commands/).
 
     scripts/make_docs.py           # rewrite them in place
-    scripts/make_docs.py --check   # exit 1, listing what is out of date (tests/test_docs.py)
+    scripts/make_docs.py --check   # exit 1, listing what is out of date (tests/analysis/test_docs.py)
 
 Run it after changing a config key, a rule or a meaning, or a command-line option or its
 help, and commit the result with the change.

@@ -1,6 +1,6 @@
 #!/usr/bin/python3
 """Regenerate the committed reference surface profile of the regression test
-(tests/test_regression.py): the tiny case run with REFERENCE_SEEDS, averaged.
+(tests/analysis/test_regression.py): the tiny case run with REFERENCE_SEEDS, averaged.
 
     scripts/make_regression_refs.py            # writes tests/data/regression/
 

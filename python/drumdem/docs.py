@@ -9,7 +9,7 @@ A generated part sits between two markers in a Markdown file::
     <!-- end generated -->
 
 ``scripts/make_docs.py`` rewrites every such part from the code; ``--check`` (and
-tests/test_docs.py) reports the parts that differ from what the code generates.
+tests/analysis/test_docs.py) reports the parts that differ from what the code generates.
 """
 from __future__ import annotations
 

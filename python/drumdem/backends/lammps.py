@@ -38,7 +38,7 @@ every command sent, the log to ``<workdir>/log.lammps``):
   (velocity Verlet with rotations), ``timestep`` = RunConfig.dt().
 - The paper's law with absolute constants, per type pair:
   ``pair_coeff i j hooke k_n γ_n tangential linear_nohistory x_γt μ damping velocity
-  [limit_damping]``. Measured (tests/test_lammps_backend.py): ``damping velocity`` gives a
+  [limit_damping]``. Measured (tests/backends/test_lammps_backend.py): ``damping velocity`` gives a
   dashpot of exactly γ_n [kg/s]; ``linear_nohistory`` gives γ_t = x_γt · γ_n (x_γt = 10 → 5
   kg/s with γ_n = 0.5), capped at μ|F_n|; without ``limit_damping`` the normal force is NOT
   clipped (head-on e_n = 0.6418, the analytic unclipped value), with it e_n = 0.6679 (the

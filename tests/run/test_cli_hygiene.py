@@ -17,7 +17,7 @@ from drumdem import protocol
 from drumdem.config import RunConfig
 from drumdem.errors import InputError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DRUMDEM = str(ROOT / "drumdem")
 TINY = str(ROOT / "tests" / "data" / "tiny.toml")
 SHORT = ["--set", "protocol.transient_rotations=0.1", "--set", "protocol.window_rotations=0.1"]

@@ -20,7 +20,7 @@ import pytest
 from drumdem.config import G, RunConfig
 from drumdem.errors import InputError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DRUMDEM = str(ROOT / "drumdem")
 
 LMP = shutil.which("lmp")
@@ -539,7 +539,7 @@ def test_cluster_deck_runs_and_finishes_into_a_run_folder(tmp_path, runs):
 def test_one_rank_listens_nowhere_and_ranks_hold_no_listener():
     """A serial lmp runs as an isolated singleton (no orted, nothing listening); with two
     ranks the lmp processes hold no listening socket (mpirun's own wiring is documented)."""
-    sys.path.insert(0, str(ROOT / "tests"))
+    sys.path.insert(0, str(ROOT / "tests" / "backends"))
     from _yade_sockets import listening_inodes_of
 
     from drumdem.backends.lammps import LammpsEngine

@@ -9,7 +9,7 @@ import pytest
 
 from drumdem import bench
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def drumdem(*args):

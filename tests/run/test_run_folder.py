@@ -17,7 +17,7 @@ from drumdem.config import RunConfig
 from drumdem.errors import InputError
 from drumdem.protocol import DrumRun
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DRUMDEM = str(ROOT / "drumdem")
 TINY = str(ROOT / "tests" / "data" / "tiny.toml")
 

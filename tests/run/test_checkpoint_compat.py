@@ -12,7 +12,7 @@ import pytest
 from drumdem.config import RunConfig
 from drumdem.protocol import CHECKPOINT, DrumRun, make_engine
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CHECKPOINTS = sorted((ROOT / "results").glob("*/*/checkpoint.npz"))
 
 

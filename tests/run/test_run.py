@@ -15,7 +15,7 @@ import pytest
 from drumdem.config import RunConfig
 from drumdem.errors import InputError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DRUMDEM = str(ROOT / "drumdem")
 TINY = str(ROOT / "tests" / "data" / "tiny.toml")
 

@@ -16,7 +16,7 @@ from drumdem import _drumdem as E
 from drumdem.config import RunConfig
 from drumdem.engine import NativeEngine
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
 def test_module_reports_its_isa():

@@ -12,7 +12,7 @@ from drumdem.measurements import (SERIES_KEYS, CheckpointFieldError, PlateMobili
                                   SeriesMeasurement)
 from drumdem.protocol import DrumRun
 
-TINY = str(Path(__file__).resolve().parent / "data" / "tiny.toml")
+TINY = str(Path(__file__).resolve().parents[1] / "data" / "tiny.toml")
 
 
 def _contacts(rows):

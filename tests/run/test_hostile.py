@@ -28,7 +28,7 @@ from drumdem.engine import NativeEngine
 from drumdem.errors import InputError, RunError
 from drumdem.protocol import CHECKPOINT, MAX_OVERLAP_D, DrumRun, engine_health
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DRUMDEM = str(ROOT / "drumdem")
 TINY = str(ROOT / "tests" / "data" / "tiny.toml")
 PY = "/usr/bin/python3"

@@ -12,7 +12,7 @@ import pytest
 
 from drumdem import docs
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
 DOC_FILES = ("physics.md", "config.md", "commands.md", "run_folder.md", "api.md")
 

@@ -17,7 +17,7 @@ from drumdem.backends import yade_checks as C
 from drumdem.config import G, RunConfig
 from drumdem.errors import InputError
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PY = "/usr/bin/python3"
 
 pytestmark = pytest.mark.skipif(not os.path.isdir(Y.YADE_PY), reason="stock YADE not installed")
@@ -47,7 +47,7 @@ print(json.dumps({"after_import": after_import, "after_run": sorted(listening_in
 
 
 def test_headless_import_opens_no_listening_socket():
-    res = subprocess.run([PY, "-c", PROBE, str(ROOT / "python"), str(ROOT / "tests")],
+    res = subprocess.run([PY, "-c", PROBE, str(ROOT / "python"), str(ROOT / "tests" / "backends")],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     out = json.loads(res.stdout.strip().splitlines()[-1])

@@ -125,7 +125,7 @@ def test_cli_only_summary_without_figures(tmp_path):
     path.write_text('[study]\nname = "fake"\nfigures = ["side_views", "fig5_collapse", "s_vs_lambda", "stiffness"]\n'
                     '[study.zip]\n"drum.omega" = [0.4, 0.4, 0.8]\n"run.seed" = [1, 2, 3]\n'
                     '[drum]\nR_over_d = 8\nL_over_d = 3\n[time]\nstiffness = 0.01\n')
-    drumdem = str(Path(__file__).resolve().parents[1] / "drumdem")
+    drumdem = str(Path(__file__).resolve().parents[2] / "drumdem")
     r = subprocess.run([sys.executable, drumdem, "study", str(path), "--only-summary", "--no-figures",
                         "--out", str(root)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr

@@ -24,7 +24,7 @@ from drumdem.fit import fit_profile
 from drumdem.model import LambdaModel
 from drumdem.study import Study, _sanitize, joint_fit, point_status
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 DRUMDEM = str(ROOT / "drumdem")
 
 # tests/data/tiny.toml, shortened: R = 8 d, L = 3 d, Ω = 1 rad/s, s = 0.01, N ≈ 460

@@ -16,7 +16,7 @@ from drumdem import stages
 from drumdem.config import RunConfig
 from drumdem.engine import Engine, NativeEngine
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _have_yade():
