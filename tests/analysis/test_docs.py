@@ -12,7 +12,7 @@ import pytest
 
 from drumdem import docs
 
-ROOT = Path(__file__).resolve().parents[2]
+from _shared import ROOT, TINY_TOML
 DOCS = ROOT / "docs"
 DOC_FILES = ("physics.md", "config.md", "commands.md", "run_folder.md", "api.md")
 
@@ -166,7 +166,7 @@ def test_every_summary_column_documented(tmp_path):
     missing = [c for c in SUMMARY_COLUMNS if c not in names]
     assert not missing, f"summary.csv columns not in docs/run_folder.md: {missing}"
     # what summarize writes: SUMMARY_COLUMNS with the swept keys after the first three
-    raw = tomllib.loads((ROOT / "tests" / "data" / "tiny.toml").read_text())
+    raw = tomllib.loads(TINY_TOML.read_text())
     raw["study"] = {"name": "docs", "grid": {"run.seed": [1, 2]}, "figures": []}
     summarize(Study(raw), tmp_path, log=lambda m: None)
     header = _header(tmp_path / "summary.csv")

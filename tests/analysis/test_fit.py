@@ -4,14 +4,13 @@ import glob
 import json
 import os
 import shutil
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(REPO, "python"))
+from _shared import ROOT, run_cli
+
+REPO = str(ROOT)
 
 from drumdem.errors import InputError  # noqa: E402
 from drumdem.fit import fit_profile, read_profile_csv  # noqa: E402
@@ -122,11 +121,10 @@ def test_read_profile_csv(tmp_path):
 
 
 # ---- command line, end to end ---------------------------------------------------------
-DRUMDEM = os.path.join(REPO, "drumdem")
 
 
 def cli(*args):
-    return subprocess.run([DRUMDEM, *args], capture_output=True, text=True, timeout=60)
+    return run_cli(*args, timeout=60)
 
 
 def test_cli_fit_end_to_end(tmp_path):

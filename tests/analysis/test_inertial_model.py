@@ -3,15 +3,11 @@ exact μ_w = 0 circle, the broken odd symmetry (flatter foot, steeper top), half
 momentum balance it was derived from, the groups of a RunConfig, fits and the CLI."""
 import json
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(REPO, "python"))
+from _shared import run_cli
 
 from drumdem.config import RunConfig  # noqa: E402
 from drumdem.errors import InputError  # noqa: E402
@@ -19,7 +15,6 @@ from drumdem.inertial import (BIN_CENTRES, InertialModel, fit_inertial_profile, 
                               groups_for_config, inertial_groups)
 from drumdem.model import LambdaModel  # noqa: E402
 
-DRUMDEM = os.path.join(REPO, "drumdem")
 XS = np.linspace(-0.8, 0.8, 33)   # beyond a wall crossing the wall itself (follow_wall)
 XI = np.linspace(-0.6, 0.6, 25)   # inside the flowing layer in every case
 # (μ_i, μ_w, Λ, a): the paper's Fig. 3 range and the R = 20 d, L = 5 d, Ω = 1.6 drum.
@@ -278,7 +273,7 @@ def test_fit_refuses_what_one_profile_cannot_give():
 
 
 def cli(*args):
-    return subprocess.run([DRUMDEM, *args], capture_output=True, text=True, timeout=60)
+    return run_cli(*args, timeout=60)
 
 
 def test_cli_model_inertial(tmp_path):

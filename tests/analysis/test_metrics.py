@@ -1,13 +1,9 @@
 """Shape metrics (SPEC §9) against analytic values."""
 import math
-import os
-import sys
 
 import numpy as np
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(REPO, "python"))
 
 from drumdem.metrics import (collapse, collapse_separation, collapse_spread, measured_shear,  # noqa: E402
                              line_slope, model_s_index, s_index)

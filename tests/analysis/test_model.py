@@ -2,15 +2,11 @@
 symmetry, exact half filling from the origin, first-order Euler, the wall on the unit circle."""
 import json
 import math
-import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.join(REPO, "python"))
+from _shared import run_cli
 
 from drumdem.model import LambdaModel, flat_filling_fraction, froude, lambda_number  # noqa: E402
 
@@ -197,11 +193,9 @@ def test_lambda_number_and_froude():
 
 
 # ---- command line, end to end ---------------------------------------------------------
-DRUMDEM = os.path.join(REPO, "drumdem")
-
 
 def cli(*args):
-    return subprocess.run([DRUMDEM, *args], capture_output=True, text=True, timeout=60)
+    return run_cli(*args, timeout=60)
 
 
 def test_cli_model_writes_profile(tmp_path):

@@ -8,20 +8,17 @@ seed-to-seed scatter pooled over bins (75 degrees of freedom: a per-bin estimate
 runs is too noisy to divide by). Pass: mean z² (χ²/dof over the bins) < 2.5 and every
 |z| < 4. For 15 Gaussian bins these fail by chance with probability ≈ 1e-3 each.
 """
-import subprocess
-from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
-REF = ROOT / "tests" / "data" / "regression" / "tiny_reference.csv"
+from _shared import REGRESSION, TINY_TOML, run_cli
+
+REF = REGRESSION / "tiny_reference.csv"
 
 
 def test_profile_agrees_with_reference(tmp_path):
     out = tmp_path / "run"
-    r = subprocess.run([str(ROOT / "drumdem"), "run", str(ROOT / "tests" / "data" / "tiny.toml"),
-                        "--out", str(out), "--quiet", "--threads", "1", "--set", "run.seed=11"],
-                       capture_output=True, text=True)
+    r = run_cli("run", str(TINY_TOML), "--out", str(out), "--quiet", "--threads", "1", "--set", "run.seed=11")
     assert r.returncode == 0, r.stderr
     ref = np.genfromtxt(REF, delimiter=",", names=True)
     new = np.genfromtxt(out / "profile.csv", delimiter=",", names=True)

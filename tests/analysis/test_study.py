@@ -24,8 +24,7 @@ from drumdem.fit import fit_profile
 from drumdem.model import LambdaModel
 from drumdem.study import Study, _sanitize, joint_fit, point_status
 
-ROOT = Path(__file__).resolve().parents[2]
-DRUMDEM = str(ROOT / "drumdem")
+from _shared import DRUMDEM, ROOT, run_cli
 
 # tests/data/tiny.toml, shortened: R = 8 d, L = 3 d, Ω = 1 rad/s, s = 0.01, N ≈ 460
 TINY = {
@@ -70,7 +69,7 @@ def write_study(path, study, tables=None):
 
 
 def drumdem(*args, **kw):
-    return subprocess.run([DRUMDEM, *args], capture_output=True, text=True, **kw)
+    return run_cli(*args, **kw)
 
 
 def raw(study, tables=None):

@@ -2,7 +2,6 @@
 summary is there whether or not the figures are drawn, and the side views are drawn from the
 runs' data (flow.csv, profile.csv) on one shared colour scale, not from their pictures."""
 import json
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -125,7 +124,8 @@ def test_cli_only_summary_without_figures(tmp_path):
     path.write_text('[study]\nname = "fake"\nfigures = ["side_views", "fig5_collapse", "s_vs_lambda", "stiffness"]\n'
                     '[study.zip]\n"drum.omega" = [0.4, 0.4, 0.8]\n"run.seed" = [1, 2, 3]\n'
                     '[drum]\nR_over_d = 8\nL_over_d = 3\n[time]\nstiffness = 0.01\n')
-    drumdem = str(Path(__file__).resolve().parents[2] / "drumdem")
+    from _shared import DRUMDEM as drumdem
+
     r = subprocess.run([sys.executable, drumdem, "study", str(path), "--only-summary", "--no-figures",
                         "--out", str(root)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr

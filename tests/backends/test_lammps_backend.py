@@ -20,8 +20,7 @@ import pytest
 from drumdem.config import G, RunConfig
 from drumdem.errors import InputError
 
-ROOT = Path(__file__).resolve().parents[2]
-DRUMDEM = str(ROOT / "drumdem")
+from _shared import DRUMDEM, ROOT, run_cli
 
 LMP = shutil.which("lmp")
 pytestmark = pytest.mark.skipif(LMP is None, reason="LAMMPS (lmp) not installed: scripts/setup.sh installs it")
@@ -52,8 +51,7 @@ def write_toml(path, cfg_raw):
 
 
 def drumdem(*args, env=None, **kw):
-    e = dict(os.environ, **(env or {}))
-    return subprocess.run([DRUMDEM, *args], capture_output=True, text=True, env=e, **kw)
+    return run_cli(*args, env=env, **kw)
 
 
 # ------------------------------------------------------------------------------------

@@ -7,7 +7,6 @@ import math
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,8 +16,7 @@ from drumdem.backends import yade_checks as C
 from drumdem.config import G, RunConfig
 from drumdem.errors import InputError
 
-ROOT = Path(__file__).resolve().parents[2]
-PY = "/usr/bin/python3"
+from _shared import PYTHON as PY, ROOT
 
 pytestmark = pytest.mark.skipif(not os.path.isdir(Y.YADE_PY), reason="stock YADE not installed")
 

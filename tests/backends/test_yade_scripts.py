@@ -17,7 +17,7 @@ from drumdem.study import Study
 
 from _yade_sockets import yade_listeners
 
-ROOT = Path(__file__).resolve().parents[2]
+from _shared import ROOT
 SCRIPTS = ROOT / "scripts"
 PY311 = "/usr/bin/python3.11"
 

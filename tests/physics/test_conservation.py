@@ -6,6 +6,8 @@ import pytest
 from drumdem import _drumdem
 from drumdem import validate as V
 
+from _shared import free_params
+
 
 def test_energy_drift_of_a_frictionless_undamped_packing():
     # 1e5 steps at dt = t_c,min/50 (about 4 s here, so it stays in the default set).
@@ -36,12 +38,7 @@ def _cluster_sim(law="regularized_coulomb", threads=1, seed=1):
     """The dense packing with its walls removed, friction and damping on (paper constants),
     no gravity, random velocities and spins: it expands, with many frictional contacts."""
     radius, length, pos, radii, kinds = V.dense_packing()
-    p = _drumdem.SimParams()
-    p.cylinder = False
-    p.plates = False
-    p.gravity = [0.0, 0.0, 0.0]
-    p.threads = threads
-    p.tangential = getattr(_drumdem.TangentialLaw, law)
+    p = free_params(threads=threads, tangential=getattr(_drumdem.TangentialLaw, law))
     sim = _drumdem.Simulation(p)
     rng = np.random.default_rng(seed)
     sim.add_particles(pos, radii, kinds, rng.normal(0, 0.1, pos.shape))

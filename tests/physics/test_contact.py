@@ -14,6 +14,8 @@ import pytest
 from drumdem import _drumdem
 from drumdem import validate as V
 
+from _shared import free_params
+
 PAIRS = V.PAIRS
 KN, GAMMA_N = 4e4, 0.5               # paper constants (SPEC §3)
 M_D = 0.16e-3                         # a d grain weighs 0.16 g (SPEC §2)
@@ -117,16 +119,6 @@ def test_overlap_of_a_collision_scales_as_v_over_omega():
 # ------------------------------------------------------------------------------------
 # Newton's third law
 
-def _free_params(**kw):
-    p = _drumdem.SimParams()
-    p.cylinder = False
-    p.plates = False
-    p.gravity = [0.0, 0.0, 0.0]
-    for k, v in kw.items():
-        setattr(p, k, v)
-    return p
-
-
 @pytest.mark.parametrize("law", ["regularized_coulomb", "spring_slider"])
 @pytest.mark.parametrize("kinds", [(0, 0), (0, 1), (1, 1)])
 def test_newtons_third_law_for_a_pair(kinds, law):
@@ -138,7 +130,7 @@ def test_newtons_third_law_for_a_pair(kinds, law):
     pos = np.array([x0, x0 + n * (radii.sum() - 2e-5)])   # 20 µm overlap, oblique normal
     vel = rng.normal(0, 0.1, (2, 3))
     spin = rng.normal(0, 50.0, (2, 3))
-    p = _free_params(tangential=getattr(_drumdem.TangentialLaw, law))
+    p = free_params(tangential=getattr(_drumdem.TangentialLaw, law))
     sim = _drumdem.Simulation(p)
     sim.add_particles(pos, radii, np.array(kinds, np.uint8), vel)
     sim.set_angular_velocities(spin)
@@ -161,7 +153,7 @@ def test_newtons_third_law_for_a_pair(kinds, law):
 
 def test_forces_of_a_dense_cluster_sum_to_zero():
     radius, length, pos, radii, kinds = V.dense_packing()
-    p = _free_params()
+    p = free_params()
     sim = _drumdem.Simulation(p)
     rng = np.random.default_rng(1)
     sim.add_particles(pos, radii, kinds, rng.normal(0, 0.05, pos.shape))

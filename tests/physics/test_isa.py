@@ -16,7 +16,9 @@ from drumdem import _drumdem as E
 from drumdem.config import RunConfig
 from drumdem.engine import NativeEngine
 
-ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from _shared import ROOT as _ROOT
+
+ROOT = str(_ROOT)
 
 
 def test_module_reports_its_isa():

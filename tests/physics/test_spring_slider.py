@@ -22,17 +22,14 @@ from drumdem import validate as V
 from drumdem.config import RunConfig
 from drumdem.engine import NativeEngine
 
+from _shared import sim_params
+
 G = 9.81
 D = 0.008
 
 
 def params(law="spring_slider", threads=1, **kw):
-    p = E.SimParams()
-    p.threads = threads
-    p.tangential = getattr(E.TangentialLaw, law)
-    for k, v in kw.items():
-        setattr(p, k, v)
-    return p
+    return sim_params(threads=threads, tangential=getattr(E.TangentialLaw, law), **kw)
 
 
 def plate_only(p, gravity):

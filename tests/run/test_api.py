@@ -15,9 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
-TINY = ROOT / "tests" / "data" / "tiny.toml"
-PYTHON = "/usr/bin/python3"
+from _shared import PYTHON, ROOT, TINY_TOML as TINY
 
 
 def user_env():

@@ -1,19 +1,17 @@
 """./drumdem bench: the case flags (--case, --R, --L, --omega, --n, --copies) — what they
 refuse (exit 2, one line naming the flag, the value and the rule) and what --dry-run says
 before anything is prepared. Fast: nothing is simulated (the stacked copies on 300 grains)."""
-import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from drumdem import bench
 
-ROOT = Path(__file__).resolve().parents[2]
+from _shared import run_cli
 
 
 def drumdem(*args):
-    return subprocess.run([str(ROOT / "drumdem"), *args], capture_output=True, text=True, timeout=120)
+    return run_cli(*args, timeout=120)
 
 
 def one_line_error(r, *needles):

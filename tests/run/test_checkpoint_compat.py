@@ -4,7 +4,6 @@ in flight resumes through this code unchanged. The committed files are only read
 a temporary run folder first)."""
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +11,7 @@ import pytest
 from drumdem.config import RunConfig
 from drumdem.protocol import CHECKPOINT, DrumRun, make_engine
 
-ROOT = Path(__file__).resolve().parents[2]
+from _shared import ROOT
 CHECKPOINTS = sorted((ROOT / "results").glob("*/*/checkpoint.npz"))
 
 

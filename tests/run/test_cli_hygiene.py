@@ -8,7 +8,6 @@ import re
 import stat
 import subprocess
 import importlib.util
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,15 +16,15 @@ from drumdem import protocol
 from drumdem.config import RunConfig
 from drumdem.errors import InputError
 
-ROOT = Path(__file__).resolve().parents[2]
-DRUMDEM = str(ROOT / "drumdem")
-TINY = str(ROOT / "tests" / "data" / "tiny.toml")
+from _shared import DRUMDEM, ROOT, TINY_TOML, run_cli
+
+TINY = str(TINY_TOML)
 SHORT = ["--set", "protocol.transient_rotations=0.1", "--set", "protocol.window_rotations=0.1"]
 SHORT_RAW = {"protocol": {"transient_rotations": 0.1, "window_rotations": 0.1}}
 
 
 def drumdem(*args, **kw):
-    return subprocess.run([DRUMDEM, *args], capture_output=True, text=True, **kw)
+    return run_cli(*args, **kw)
 
 
 def one_line_error(r, *needles):

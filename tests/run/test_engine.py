@@ -7,7 +7,6 @@ and health() with the keys the run uses, round-trips its state, tells what it is
 closes (twice, and as a context manager)."""
 import os
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +15,7 @@ from drumdem import stages
 from drumdem.config import RunConfig
 from drumdem.engine import Engine, NativeEngine
 
-ROOT = Path(__file__).resolve().parents[2]
+from _shared import ROOT
 
 
 def _have_yade():

@@ -28,14 +28,13 @@ from drumdem.engine import NativeEngine
 from drumdem.errors import InputError, RunError
 from drumdem.protocol import CHECKPOINT, MAX_OVERLAP_D, DrumRun, engine_health
 
-ROOT = Path(__file__).resolve().parents[2]
-DRUMDEM = str(ROOT / "drumdem")
-TINY = str(ROOT / "tests" / "data" / "tiny.toml")
-PY = "/usr/bin/python3"
+from _shared import PYTHON as PY, ROOT, TINY_TOML, run_cli
+
+TINY = str(TINY_TOML)
 
 
 def drumdem(*args):
-    return subprocess.run([DRUMDEM, *args], capture_output=True, text=True, timeout=600)
+    return run_cli(*args, timeout=600)
 
 
 def run_tiny(out, *sets, extra=()):

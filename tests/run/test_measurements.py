@@ -2,7 +2,6 @@
 keys; a new one (PlateMobilisation, the friction mobilisation |F_t|/(μ F_n) of grain–plate
 contacts per x bin) is one class, checkpointed and written like the others."""
 import io
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +11,9 @@ from drumdem.measurements import (SERIES_KEYS, CheckpointFieldError, PlateMobili
                                   SeriesMeasurement)
 from drumdem.protocol import DrumRun
 
-TINY = str(Path(__file__).resolve().parents[1] / "data" / "tiny.toml")
+from _shared import TINY_TOML
+
+TINY = str(TINY_TOML)
 
 
 def _contacts(rows):

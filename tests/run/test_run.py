@@ -7,7 +7,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,13 +14,13 @@ import pytest
 from drumdem.config import RunConfig
 from drumdem.errors import InputError
 
-ROOT = Path(__file__).resolve().parents[2]
-DRUMDEM = str(ROOT / "drumdem")
-TINY = str(ROOT / "tests" / "data" / "tiny.toml")
+from _shared import DRUMDEM, TINY_TOML, run_cli
+
+TINY = str(TINY_TOML)
 
 
 def drumdem(*args, **kw):
-    return subprocess.run([DRUMDEM, *args], capture_output=True, text=True, **kw)
+    return run_cli(*args, **kw)
 
 
 @pytest.mark.parametrize("override, key", [

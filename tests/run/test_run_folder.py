@@ -8,7 +8,6 @@ import pickle
 import shutil
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,13 +16,13 @@ from drumdem.config import RunConfig
 from drumdem.errors import InputError
 from drumdem.protocol import DrumRun
 
-ROOT = Path(__file__).resolve().parents[2]
-DRUMDEM = str(ROOT / "drumdem")
-TINY = str(ROOT / "tests" / "data" / "tiny.toml")
+from _shared import DRUMDEM, TINY_TOML, run_cli
+
+TINY = str(TINY_TOML)
 
 
 def drumdem(*args):
-    return subprocess.run([DRUMDEM, *args], capture_output=True, text=True)
+    return run_cli(*args)
 
 
 @pytest.fixture(scope="module")

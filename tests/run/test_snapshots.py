@@ -2,7 +2,6 @@
 state, read back with VTK's own reader; both writers alike; the time as field data; where
 output.snapshots_from puts the snapshots; its validation. Fast: a few grains, no run."""
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,8 +16,7 @@ vtk = pytest.importorskip("vtkmodules.vtkIOXML")
 from vtkmodules.util.numpy_support import vtk_to_numpy  # noqa: E402
 from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[2]
-TINY = ROOT / "tests" / "data" / "tiny.toml"
+from _shared import ROOT, TINY_TOML as TINY  # noqa: E402
 
 
 def read_vtu(path):

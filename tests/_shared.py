@@ -1,0 +1,43 @@
+"""What several test files share: the repo's paths, the CLI runner, the tiny configs and the
+SimParams set-ups of a few grains. Imported by name (``from _shared import ROOT``): conftest.py
+puts tests/ on sys.path; conftest.py also offers each as a fixture."""
+import os
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]          # the repository
+PYTHON = "/usr/bin/python3"                          # Debian's, the one ./drumdem runs on
+DRUMDEM = str(ROOT / "drumdem")                      # the CLI
+DATA = ROOT / "tests" / "data"
+TINY_TOML = DATA / "tiny.toml"                       # the tiny drum (N ≈ 460)
+REGRESSION = DATA / "regression"                     # committed references (scripts/make_regression_refs.py)
+
+
+def cli_env(env=None):
+    """os.environ with python/ first on PYTHONPATH, plus `env` (a dict of overrides)."""
+    e = dict(os.environ)
+    e["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT / "python"), e.get("PYTHONPATH")) if p)
+    e.update(env or {})
+    return e
+
+
+def run_cli(*args, env=None, **kw):
+    """./drumdem with `args`: the CompletedProcess (returncode, stdout, stderr as text).
+    `env` overrides variables of cli_env(); other keywords (timeout, cwd, ...) go to
+    subprocess.run."""
+    return subprocess.run([DRUMDEM, *map(str, args)], capture_output=True, text=True, env=cli_env(env), **kw)
+
+
+def sim_params(**attrs):
+    """A native SimParams with `attrs` set in order (defaults otherwise)."""
+    from drumdem import _drumdem
+
+    p = _drumdem.SimParams()
+    for k, v in attrs.items():
+        setattr(p, k, v)
+    return p
+
+
+def free_params(**attrs):
+    """SimParams of grains in free space: no cylinder, no plates, no gravity; then `attrs`."""
+    return sim_params(cylinder=False, plates=False, gravity=[0.0, 0.0, 0.0], **attrs)
