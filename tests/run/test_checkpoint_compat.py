@@ -21,13 +21,18 @@ def test_committed_checkpoint_loads_and_saves_back_the_same_arrays(path, tmp_pat
     cfg = RunConfig(json.loads((path.parent / "config.json").read_text())["config"])
     folder = tmp_path / "run"
     folder.mkdir()
-    shutil.copy(path, folder / CHECKPOINT)
+    try:
+        # a run in flight in this checkout replaces its checkpoint (atomically) and removes
+        # it when it completes: test the copy, as it was when taken
+        shutil.copy(path, folder / CHECKPOINT)
+    except FileNotFoundError:
+        pytest.skip(f"{path.parent.name}: the run completed since collection (checkpoint removed)")
     run = DrumRun(cfg, folder, resume=True, progress=False, threads=1, log=lambda m: None)
     engine = make_engine(cfg, 1)
     run._fingerprint = engine.fingerprint()
     measurements = run._measurement_list(*run._measures)
     meta = run._load_checkpoint(engine, measurements)
-    with np.load(path, allow_pickle=False) as z:
+    with np.load(folder / CHECKPOINT, allow_pickle=False) as z:
         original = {k: z[k] for k in z.files}
     # engine and measurement state as restored, in the checkpoint's own keys and layout
     arrays = {f"engine_{k}": v for k, v in engine.state().items()}
