@@ -284,7 +284,7 @@ def figure(runs, cal, path):
     ax[2].set_xlabel("Λ (periodic drums drawn at 0.01)")
     ax[2].set_ylabel("Fr")
     ax[2].set_title("the (Λ, Fr) plane")
-    ax[2].legend(fontsize=7, loc="lower right")
+    ax[2].legend(fontsize=7, loc="upper left")
     c7, ci = cal["eq7"], cal["inertial"]
     fig.suptitle(f"Calibrated: Eq. 7 μ_i = {c7['mu_i']:.3f}, μ_w = {c7['mu_w']:.3f}; "
                  f"inertial μ_i = {ci['mu_i']:.3f}, μ_w = {ci['mu_w']:.3f}", fontsize=10)
