@@ -192,6 +192,12 @@ def steady_state(rotations, values, window_start, *, block=None, floor=0.005) ->
         m = (t > a) & (t <= b + 1e-9)
         if m.any():
             rows.append((float(a), float(b), float(v[m].mean()), int(m.sum())))
+    # the last sample can land just past a block edge (t = 2.00004 rotations after a window
+    # ending at 2): a trailing block with under half the typical samples is no block of its
+    # own, and as one its lone sample would swing the window's drift; fold it into the last
+    if len(rows) >= 2 and rows[-1][3] < 0.5 * np.median([r[3] for r in rows[:-1]]):
+        (a, _, m1, n1), (_, _, m2, n2) = rows[-2], rows[-1]
+        rows[-2:] = [(a, float(t[-1]), (m1 * n1 + m2 * n2) / (n1 + n2), n1 + n2)]
     win = [r for r in rows if r[0] >= window_start - 1e-9]
     if not win:
         win = rows[-1:]

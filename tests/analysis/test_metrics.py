@@ -163,6 +163,21 @@ def test_steady_state_finds_the_end_of_the_transient():
     assert late["steady_in_window"] is False                   # still rising in the window
 
 
+def test_steady_state_ignores_a_lone_sample_past_the_last_block_edge():
+    """A run's last sample lands a hair past the window's end (t = 2.00004 rotations): as a
+    block of its own, one noisy sample would swing the window's drift and call a steady run
+    unsteady; it is folded into the last full block instead."""
+    from drumdem.metrics import steady_state
+
+    rng = np.random.default_rng(3)
+    t = np.append(np.arange(1, 201) / 100.0, 2.00004)
+    v = 0.62 + 0.002 * rng.standard_normal(t.size)
+    v[-1] = 0.59                                               # the lone sample, 15 σ low
+    res = steady_state(t, v, window_start=1.0, floor=0.005)
+    assert res["blocks"][-1]["samples"] == 26 and res["blocks"][-1]["to"] == pytest.approx(2.00004)
+    assert abs(res["window_drift"]) < 0.01 and res["steady_in_window"] is True
+
+
 def test_bed_rotation_rate_of_a_rigid_rotation():
     from drumdem.measure import bed_rotation_rate
 
