@@ -234,3 +234,12 @@ def test_fit_profile_and_joint_fit_share_one_least_squares_core(monkeypatch):
     joint = F.joint_fit([(X, y)], [0.43], [np.full_like(X, SIG)])
     assert calls[-1] is False and len(calls) == 2     # the start value (a single fit), then the joint fit
     assert joint.mu_i == pytest.approx(single.values["mu_i"], abs=1e-6)
+
+
+def test_a_wall_term_beyond_the_plates_friction_is_said():
+    from drumdem.fit import beyond_plates
+
+    assert beyond_plates({"mu_i": 0.3, "mu_w": 0.2}, 0.3, 0.01) is None
+    assert beyond_plates({"mu_i": 0.3}, 0.3, 0.01) is None
+    note = beyond_plates({"mu_i": 0.307, "mu_w": 1.138}, 0.3, 0.0052)
+    assert "exceeds the plates' friction coefficient 0.3" in note and "β" in note

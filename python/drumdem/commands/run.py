@@ -75,4 +75,9 @@ def main(args):
     note = (r.get("fit") or {}).get("unphysical")
     if note:
         print(f"  fit: {note}")
+    elif fit and not config["drum"]["periodic"]:
+        from ..fit import beyond_plates
+        note = beyond_plates(fit, config.contact("plates")["mu"], d["Fr"])
+        if note:
+            print(f"  fit: {note}")
     return 0
