@@ -1,5 +1,5 @@
 #!/usr/bin/python3.11
-"""One drumdem run on the stock-YADE backend, for YADE users (SPEC §13).
+"""One drumdem run on the stock-YADE backend, for YADE users (README, the stock-YADE backend).
 
 The drum is built by drumdem's config in stock YADE (``drumdem.backends.yade.YadeEngine``)
 and driven by drumdem's protocol and measurements, so the run folder is the one drumdem
@@ -29,7 +29,7 @@ study`` takes). ``key=value`` overrides a config key (value read as TOML, e.g.
   True, 'text'). No ``!NAME`` column other than yade-batch's own (``!THREADS``, ...): any
   other crashes yade-batch 2023.02a.
 
-Threads: ``yade -j N`` / ``OMP_NUM_THREADS`` (default 1; SPEC §13: two threads are no faster,
+Threads: ``yade -j N`` / ``OMP_NUM_THREADS`` (default 1; README, the stock-YADE backend: two threads are no faster,
 run separate jobs instead). A finished folder of the same config is left as it is; one of
 another config (run.json's ``derived.config_hash``, as ``./drumdem run`` checks) is refused,
 exit 2; an interrupted one resumes. The config must set ``contact.tangential =

@@ -1,4 +1,4 @@
-"""Fits of Eq. 7 to synthetic profiles (SPEC §8): known parameters come back within their
+"""Fits of Eq. 7 to synthetic profiles (docs/physics.md, the Lambda model): known parameters come back within their
 stated errors, pulls are standard normal, and the non-identifiable combination is refused."""
 import glob
 import json

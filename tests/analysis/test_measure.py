@@ -1,4 +1,4 @@
-"""Measurements (SPEC §7) and run-folder writers against analytic geometry (no simulation)."""
+"""Measurements (docs/physics.md, measurements) and run-folder writers against analytic geometry (no simulation)."""
 import base64
 import csv
 import math

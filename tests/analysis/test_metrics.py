@@ -1,4 +1,4 @@
-"""Shape metrics (SPEC §9) against analytic values."""
+"""Shape metrics (docs/physics.md, shape metrics) against analytic values."""
 import math
 
 import numpy as np
@@ -94,7 +94,7 @@ def test_equal_beta_collapses_and_different_beta_separates():
 
 
 def test_measured_shear_constant_and_lambda_a():
-    # γ̇ = a sqrt(g/d) with a = 0.25 where measured: Λ_a = Λ / sqrt(a) = 2 Λ (SPEC §8). Bins
+    # γ̇ = a sqrt(g/d) with a = 0.25 where measured: Λ_a = Λ / sqrt(a) = 2 Λ (docs/physics.md, the Lambda model). Bins
     # beyond |x̃| = 0.5, NaN, or with no layer (γ̇ ≤ 0) must not enter the medians.
     d, g, lam = 0.002, 9.81, 0.3
     x = np.linspace(-0.975, 0.975, 40)

@@ -1,4 +1,4 @@
-"""The Λ model (SPEC §8, paper Eq. 7) against analytic facts: the flat μ_w = 0 solution, odd
+"""The Λ model (docs/physics.md, the Lambda model, paper Eq. 7) against analytic facts: the flat μ_w = 0 solution, odd
 symmetry, exact half filling from the origin, first-order Euler, the wall on the unit circle."""
 import json
 import math
@@ -182,13 +182,13 @@ def test_bad_values_raise():
 
 def test_lambda_number_and_froude():
     d, g = 0.008, 9.81
-    # SPEC §10: R = 80d, L = 10d, Ω = 0.1 rad/s gives Λ = 0.428; (20d, 5d, 0.4) the same.
+    # docs/physics.md, the paper's cases: R = 80d, L = 10d, Ω = 0.1 rad/s gives Λ = 0.428; (20d, 5d, 0.4) the same.
     assert round(lambda_number(d, 0.1, g, 80 * d, 10 * d), 3) == 0.428
     assert lambda_number(d, 0.4, g, 20 * d, 5 * d) == pytest.approx(
         lambda_number(d, 0.1, g, 80 * d, 10 * d), rel=1e-12)
     for R, L, om in [(80 * d, 10 * d, 0.1), (40 * d, 50 * d, 0.2), (0.3, 0.05, 1.3)]:
         lam = lambda_number(d, om, g, R, L)
-        # SPEC §1 identity Λ⁴ = Fr (d/R) (R/L)⁴.
+        # docs/physics.md, frame and units identity Λ⁴ = Fr (d/R) (R/L)⁴.
         assert lam ** 4 == pytest.approx(froude(R, om, g) * (d / R) * (R / L) ** 4, rel=1e-12)
 
 

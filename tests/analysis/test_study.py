@@ -1,4 +1,4 @@
-"""Studies (SPEC §10, §11): expansion of a study file into validated run configs and
+"""Studies (docs/physics.md, the paper's cases; docs/commands.md): expansion of a study file into validated run configs and
 hash-stable folders, the joint μ_i/μ_w fit, and real tiny studies run through
 ``./drumdem study``: complete runs skipped, a study killed with SIGKILL resumed, a failing
 run reported while the figures are still written, and the same on a Dask cluster started
@@ -334,9 +334,9 @@ def test_study_runs_skips_complete_and_reports_a_failed_run(tmp_path):
                 "eq1_mu_w", "max_overlap_over_d", "fill_fraction", "wall_time_s", "folder"):
         assert rows[0][col] != "", col
     assert float(rows[0]["Lambda"]) == pytest.approx(s.points[0].config.lam())
-    for row in rows[:2]:  # S = s_c / s_e - 1 (SPEC §9), from the two slopes reported beside it
+    for row in rows[:2]:  # S = s_c / s_e - 1 (docs/physics.md, shape metrics), from the two slopes reported beside it
         assert float(row["S"]) == pytest.approx(float(row["slope_centre"]) / float(row["slope_edge"]) - 1, rel=1e-9)
-        # the measured shear constant: Λ_a = Λ/√a with a = γ̇/√(g/d) (SPEC §8)
+        # the measured shear constant: Λ_a = Λ/√a with a = γ̇/√(g/d) (docs/physics.md, the Lambda model)
         a = float(row["shear_rate"]) / math.sqrt(9.81 / s.points[0].config.d)
         assert float(row["a_measured"]) == pytest.approx(a, rel=1e-9)
         assert float(row["Lambda_a"]) == pytest.approx(float(row["Lambda"]) / math.sqrt(a), rel=1e-9)

@@ -1,4 +1,4 @@
-"""The stock-YADE backend (SPEC §13): headless import with nothing listening, the
+"""The stock-YADE backend (README, the stock-YADE backend): headless import with nothing listening, the
 contact constants YADE makes from drumdem's config, restitution and sliding against the
 native spring–slider and the physics, a tiny drum that builds, settles and rotates with every
 grain inside, checkpoints, and the protocol's run folder."""

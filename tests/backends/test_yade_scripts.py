@@ -136,7 +136,7 @@ def test_batch_check_runs_the_jobs_and_fails_loudly_on_a_failed_job(tmp_path):
 
 
 def test_yade_batch_crashes_on_a_foreign_bang_column_and_the_check_refuses_it(tmp_path):
-    """SPEC §13, re-tested: a !NAME column other than yade-batch's own crashes it
+    """README, the stock-YADE backend, re-tested: a !NAME column other than yade-batch's own crashes it
     (NameError in 2023.02a); yade_batch_check.py refuses such a table up front."""
     t = tmp_path / "bang.table"
     t.write_text("description  walls.plates.mu  !FOO\nx  0.3  1\n")

@@ -1,4 +1,4 @@
-"""Conservation and determinism (SPEC §5, §11; STYLE: the result must not depend on the
+"""Conservation and determinism (docs/physics.md, time integration; docs/commands.md; STYLE: the result must not depend on the
 thread count)."""
 import numpy as np
 import pytest

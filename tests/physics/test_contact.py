@@ -1,4 +1,4 @@
-"""The contact law in the engine against the physics of one contact (SPEC §3, §5, §11).
+"""The contact law in the engine against the physics of one contact (docs/physics.md, contact law; docs/physics.md, time integration; docs/commands.md).
 
 Expected values are computed here from the formulas, never copied from a run:
 - without clipping, the linear spring–dashpot: e_n = exp(−πζ/sqrt(1−ζ²)),
@@ -17,8 +17,8 @@ from drumdem import validate as V
 from _shared import free_params
 
 PAIRS = V.PAIRS
-KN, GAMMA_N = 4e4, 0.5               # paper constants (SPEC §3)
-M_D = 0.16e-3                         # a d grain weighs 0.16 g (SPEC §2)
+KN, GAMMA_N = 4e4, 0.5               # paper constants (docs/physics.md, contact law)
+M_D = 0.16e-3                         # a d grain weighs 0.16 g (docs/physics.md, grains)
 M_S = M_D * 0.8 ** 3
 M_EFF = {"dd": M_D / 2, "ds": M_D * M_S / (M_D + M_S), "ss": M_S / 2, "dwall": M_D, "swall": M_S}
 
@@ -74,7 +74,7 @@ def test_engine_helpers_agree_with_the_formulas():
         assert cp.damping_ratio(m) == pytest.approx(zeta(m), rel=1e-12)
         assert cp.restitution_noclip(m) == pytest.approx(e_noclip(m), rel=1e-12)
         assert cp.contact_time(m) == pytest.approx(tc_noclip(m), rel=1e-12)
-    # SPEC §3: e_n = 0.642 for two d grains; the pair kinds span 0.53 to 0.73.
+    # docs/physics.md, contact law: e_n = 0.642 for two d grains; the pair kinds span 0.53 to 0.73.
     assert e_noclip(M_EFF["dd"]) == pytest.approx(0.642, abs=5e-4)
     assert tc_noclip(M_EFF["dd"]) == pytest.approx(1.42e-4, rel=5e-3)
     assert tc_noclip(M_EFF["ss"]) == pytest.approx(1.02e-4, rel=5e-3)

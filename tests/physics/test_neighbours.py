@@ -1,4 +1,4 @@
-"""The Verlet list finds every contact (SPEC §4, §5): ``contact_pairs()`` against a
+"""The Verlet list finds every contact (docs/physics.md, walls; docs/physics.md, time integration): ``contact_pairs()`` against a
 brute-force O(N²) search for pairs with |x_i − x_j| < r_i + r_j, on random dense clouds
 (overlaps allowed), in a closed drum and in an axially periodic one (minimum image along z,
 period L), before and after motion."""

@@ -1,4 +1,4 @@
-"""A settled half-filled bed at the paper's stiffness (SPEC §6): every grain
+"""A settled half-filled bed at the paper's stiffness (docs/physics.md, protocol): every grain
 inside the drum, the measured fill fraction within 0.05 of the request, and no overlap
 above 1 % of d at s = 1."""
 import numpy as np

@@ -1,4 +1,4 @@
-"""A grain sliding on a moving wall (SPEC §3, §4, §11): rotations blocked, it starts at rest
+"""A grain sliding on a moving wall (docs/physics.md, contact law; docs/physics.md, walls; docs/commands.md): rotations blocked, it starts at rest
 on the wall, which moves under it at 0.5 m/s, far above the slip speed μ m g/γ_t ≈ 1e-4 m/s
 where the regularized Coulomb law turns viscous. It therefore feels exactly μ F_n = μ m g
 along the slip and accelerates at μ g along the wall velocity Ω ẑ × r."""

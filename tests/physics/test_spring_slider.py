@@ -1,4 +1,4 @@
-"""The Cundall–Strack spring–slider law of the native engine (SPEC §3, second tangential
+"""The Cundall–Strack spring–slider law of the native engine (docs/physics.md, contact law, second tangential
 law; ``TangentialLaw.spring_slider``): a tangential spring k_t (default 2/7 k_n) with
 history, capped at μ F_n, no tangential dashpot.
 

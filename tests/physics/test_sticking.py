@@ -1,4 +1,4 @@
-"""The viscous tangential branch stays stable at every accepted stiffness (SPEC §5).
+"""The viscous tangential branch stays stable at every accepted stiffness (docs/physics.md, time integration).
 
 One explicit step multiplies a contact's slip by (1 − c γ_t dt/m_eff), c = 7/2 for two
 spheres or a sphere on a wall with rotations free. The tests check the bound as recorded,

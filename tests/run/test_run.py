@@ -56,9 +56,9 @@ def test_missing_config_file(tmp_path):
 def test_derived_quantities():
     cfg = RunConfig.from_file(TINY)
     d = cfg.derived()
-    # SPEC §1: Λ⁴ = Fr (d/R) (R/L)⁴
+    # docs/physics.md, frame and units: Λ⁴ = Fr (d/R) (R/L)⁴
     assert d["Lambda"] ** 4 == pytest.approx(d["Fr"] * (cfg.d / cfg.R) * (cfg.R / cfg.L) ** 4, rel=1e-12)
-    # SPEC §3/§5: e_n(dd) = 0.642, t_c(dd) = 1.42e-4 s at s = 1 (here s = 0.01: t_c × 10)
+    # docs/physics.md, contact law and time integration: e_n(dd) = 0.642, t_c(dd) = 1.42e-4 s at s = 1 (here s = 0.01: t_c × 10)
     assert d["contacts"]["dd"]["e_n"] == pytest.approx(0.6418, abs=1e-4)
     assert d["contacts"]["dd"]["t_c"] == pytest.approx(1.419e-3, rel=1e-3)
     assert d["dt"] == pytest.approx(d["contacts"]["ss"]["t_c"] / 50, rel=1e-12)

@@ -1,6 +1,6 @@
 """A run folder is data, and it is one run's: checkpoints never execute code and are checked
 before use, a folder is locked while a run writes it, and a run never writes over files that
-are not its own (SPEC §11). Every refusal is one line, exit 2, with nothing changed."""
+are not its own (docs/commands.md). Every refusal is one line, exit 2, with nothing changed."""
 import io
 import json
 import os

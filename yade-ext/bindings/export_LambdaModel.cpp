@@ -1,4 +1,4 @@
-// Thin pybind11 layer over drumdem::LambdaModel (SPEC §8). No physics here.
+// Thin pybind11 layer over drumdem::LambdaModel (docs/physics.md, the Lambda model). No physics here.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>

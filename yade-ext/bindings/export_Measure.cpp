@@ -1,5 +1,5 @@
 // Thin pybind11 layer over drumdem::SurfaceProfileAccumulator and
-// drumdem::VelocityFieldAccumulator (SPEC §7). No physics here.
+// drumdem::VelocityFieldAccumulator (docs/physics.md, measurements). No physics here.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
@@ -68,7 +68,7 @@ void export_Measure(py::module_& m) {
     using SP = SurfaceProfileAccumulator;
     py::class_<SP>(m, "SurfaceProfileAccumulator", R"doc(
 Free surface y_top(x) = max(y_i + r_i) over the grains whose centre x lies in a bin
-(SPEC §7), accumulated frame after frame.
+(docs/physics.md, measurements), accumulated frame after frame.
 
 Bins: max(1, round(2R/bin_width)) of equal width across [-R, R]; axial slices:
 max(1, round(L/slice_width)) across [0, L] (z wrapped into [0, L) when periodic).
@@ -150,7 +150,7 @@ Over frames: mean, standard deviation (ddof = 1, NaN for fewer than 2 samples) a
         return toArray(v, f.yBins().count, f.xBins().count);
     };
     py::class_<VF>(m, "VelocityFieldAccumulator", R"doc(
-Velocity field in the x-y plane averaged over z and frames (SPEC §7): square cells of
+Velocity field in the x-y plane averaged over z and frames (docs/physics.md, measurements): square cells of
 size 2R/n with n = max(1, round(2R/cell_size)) over [-R, R]^2, a grain in the cell of its
 centre. Per cell sums of count, vx, vy, vx^2, vy^2, vx*vy and grain volume; arrays have
 shape (ny, nx), index [iy, ix]. Means over grain-samples; std with ddof = 1.)doc")

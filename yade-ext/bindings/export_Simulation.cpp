@@ -112,7 +112,7 @@ void export_Simulation(py::module_& m) {
         .def_readwrite("skin", &SimParams::skin, "Verlet skin [m]")
         .def_readwrite("block_rotations", &SimParams::blockRotations)
         .def_readwrite("slip_cap", &SimParams::slipCap,
-                       "cap γ_t at the slip-stop value m_eff/(7/2 dt) (stable viscous branch, SPEC §5)")
+                       "cap γ_t at the slip-stop value m_eff/(7/2 dt) (stable viscous branch, docs/physics.md, time integration)")
         .def_readwrite("threads", &SimParams::threads);
 
     py::class_<Simulation>(m, "Simulation",

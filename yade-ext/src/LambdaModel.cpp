@@ -1,4 +1,4 @@
-// The Λ model (SPEC §8): Eq. 7 of Taberlet, Richard & Hinch (2006), integrated accurately
+// The Λ model (docs/physics.md, the Lambda model): Eq. 7 of Taberlet, Richard & Hinch (2006), integrated accurately
 // with Boost.Odeint (the shared surface-ODE machinery of SurfaceOde.h: Dormand–Prince 5(4),
 // the wall crossing by bisection on the dense output) and with the paper's forward Euler scheme.
 #include "drumdem/LambdaModel.h"

@@ -1,4 +1,4 @@
-// Measurements on frames of a drum run (SPEC §7). See Measure.h for the definitions.
+// Measurements on frames of a drum run (docs/physics.md, measurements). See Measure.h for the definitions.
 #include "drumdem/Measure.h"
 
 #include <algorithm>

@@ -452,7 +452,7 @@ bool Simulation::needRebuild() {
 }
 
 // ------------------------------------------------------------------------------------
-// Forces (SPEC §3, §4). Each grain gathers its own contacts from the full list.
+// Forces (docs/physics.md, contact law; docs/physics.md, walls). Each grain gathers its own contacts from the full list.
 
 
 void Simulation::wallTable(ContactParams wallP[3][2], double pairGammaT[3]) const {

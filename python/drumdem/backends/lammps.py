@@ -33,7 +33,7 @@ The LAMMPS drum (the deck, :func:`setup_commands`; written to ``<workdir>/in.lam
 every command sent, the log to ``<workdir>/log.lammps``):
 
 - ``atom_style sphere``, two atom types: 1 = d grains, 2 = small grains, so the three pair
-  kinds dd/ds/ss are the type pairs 1-1, 1-2, 2-2. Masses from the config's density (SPEC §2,
+  kinds dd/ds/ss are the type pairs 1-1, 1-2, 2-2. Masses from the config's density (docs/physics.md, grains,
   the data file's density column), gravity −y (``fix gravity``), ``fix nve/sphere``
   (velocity Verlet with rotations), ``timestep`` = RunConfig.dt().
 - The paper's law with absolute constants, per type pair:

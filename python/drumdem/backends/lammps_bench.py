@@ -1,4 +1,4 @@
-"""Particle-steps per second of the LAMMPS drum, beside the native engine (SPEC §12).
+"""Particle-steps per second of the LAMMPS drum, beside the native engine (docs/commands.md, bench).
 
 ``bench_lammps(n_target, steps, ranks)`` times ``steps`` LAMMPS steps in the same dense
 flowing state the native bench uses (:func:`drumdem.bench.prepared_state`: R = 20 d, L = 10 d

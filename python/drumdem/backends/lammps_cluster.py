@@ -5,7 +5,7 @@ its dumps back here into an ordinary run folder.
     (copy DIR to the cluster; in DIR/lammps-cluster: mpirun -np N lmp -in in.rotate -log log.rotate)
     ./drumdem lammps finish DIR
 
-``deck`` (:func:`prepare`) runs the fill and the settling of the protocol (SPEC §6) here with
+``deck`` (:func:`prepare`) runs the fill and the settling of the protocol (docs/physics.md, protocol) here with
 the LAMMPS backend on M local ranks, recording the settling checks, then writes
 ``DIR/lammps-cluster/``:
 

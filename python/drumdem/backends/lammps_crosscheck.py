@@ -1,6 +1,6 @@
 """Cross-check of the native engine against LAMMPS on one small drum: the same RunConfig with
 the paper's law (regularized Coulomb, absolute constants, the slip cap), the same protocol
-(SPEC §6) and the same measurement code, native vs ``--backend lammps``.
+(docs/physics.md, protocol) and the same measurement code, native vs ``--backend lammps``.
 
 The statistic is :mod:`drumdem.backends.yade_crosscheck`'s: the window is cut into ``blocks``
 consecutive blocks; per bin Welch's ``t = (ȳ_native − ȳ_lammps)/sqrt(s_native² + s_lammps²)``

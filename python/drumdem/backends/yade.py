@@ -2,7 +2,7 @@
 
 ``YadeEngine(config, threads)`` builds the same drum as :class:`drumdem.engine.NativeEngine`
 from the same :class:`~drumdem.config.RunConfig`, so ``drumdem.protocol`` can drive it and the
-same measurement code can read it: the engine is the only difference (SPEC §13).
+same measurement code can read it: the engine is the only difference (README, the stock-YADE backend).
 
 What the YADE drum is (an ordered engine list, as YADE scripts spell out the algorithm)::
 
@@ -17,14 +17,14 @@ What the YADE drum is (an ordered engine list, as YADE scripts spell out the alg
 - Contact law: ``Law2_ScGeom_ViscElPhys_Basic`` with explicit ``kn, cn, ks, cs`` per material:
   normal ``F_n = k_n δ + c_n δ̇`` clipped at zero (always: YADE has no unclipped mode),
   tangential Cundall–Strack spring ``k_s`` with history, capped at ``μ F_n``, ``cs = 0``.
-  That is drumdem's ``spring_slider`` law (SPEC §3). No stock YADE law is the paper's
+  That is drumdem's ``spring_slider`` law (docs/physics.md, contact law). No stock YADE law is the paper's
   regularized Coulomb: with ``ks = 0, cs > 0`` YADE's viscous shear force is never capped
-  (SPEC §13), so a config asking for ``regularized_coulomb`` is refused
+  (README, the stock-YADE backend), so a config asking for ``regularized_coulomb`` is refused
   (:func:`require_spring_slider`, ``InputError`` naming ``contact.tangential``): running the
   spring–slider under a config, hash and run folder that name another law would mislabel
   the run everywhere but ``engine.info``.
 - Per-contact constants: YADE combines material values as ``a1 a2/(a1 + a2)`` (its
-  docstring's factor 2 is wrong, SPEC §13), so every material carries twice the per-contact
+  docstring's factor 2 is wrong, README, the stock-YADE backend), so every material carries twice the per-contact
   target and walls get the value that gives their own target with each grain material
   (:func:`material_values`); configs YADE cannot represent raise ``InputError``.
   Friction per material pair comes from a ``MatchMaker`` with ``algo='val'`` (a pair missing
@@ -80,11 +80,11 @@ __all__ = ["YADE_PY", "require_spring_slider", "import_yade", "yade_threads", "m
 
 def require_spring_slider(config: RunConfig):
     """Refuse a config for the YADE backend whose tangential law is not the spring–slider:
-    stock YADE has no other (SPEC §13), and a silent substitution would leave config.json,
+    stock YADE has no other (README, the stock-YADE backend), and a silent substitution would leave config.json,
     the config hash and the run folder naming a law the run did not use."""
     law = config["contact"]["tangential"]
     if law != "spring_slider":
-        raise InputError("contact.tangential", law, "stock YADE has only the spring-slider law (SPEC §13): "
+        raise InputError("contact.tangential", law, "stock YADE has only the spring-slider law (README, the stock-YADE backend): "
                          "set contact.tangential=spring_slider for the yade backend "
                          "(--set contact.tangential=spring_slider)")
 
@@ -200,7 +200,7 @@ def material_values(config: RunConfig, field: str, walls=("cylinder", "plates"))
 
 
 def shell_segments(R: float, d: float) -> int:
-    """Facets around the shell: at least 128 (SPEC §13), more for big drums so a flat is
+    """Facets around the shell: at least 128 (README, the stock-YADE backend), more for big drums so a flat is
     never wider than about d; a multiple of 4."""
     n = max(MIN_SEGMENTS, math.ceil(2.0 * math.pi * R / d))
     return 4 * math.ceil(n / 4)
@@ -234,7 +234,7 @@ class YadeEngine(ExternalEngine):
 
     ``threads``: OpenMP threads. YADE fixes its thread count at import: the first engine
     of a process imports YADE with ``threads`` (default: ``engine.threads``, 0 → 1, since
-    two threads are no faster here, SPEC §13); a later engine asking for fewer threads sets
+    two threads are no faster here, README, the stock-YADE backend); a later engine asking for fewer threads sets
     the engines' ``ompThreads``, more than the import's raises ``ValueError`` (start a new
     process). ``scene``: ``"new"`` (default) builds in a scene of its own, ``"current"``
     resets and uses the current scene (for ``yade -x`` scripts that want ``O`` to be the
@@ -258,7 +258,7 @@ class YadeEngine(ExternalEngine):
         self.threads = n
         if not config["contact"]["clip"]:
             raise InputError("contact.clip", False, "stock YADE's ViscEl law always clips the normal "
-                             "force at zero (SPEC §13): use the native backend for clip = false")
+                             "force at zero (README, the stock-YADE backend): use the native backend for clip = false")
         require_spring_slider(config)
         self.law_substituted = False   # kept in info(): older run folders recorded True
         self.periodic = bool(config["drum"]["periodic"])

@@ -1,4 +1,4 @@
-"""Particle-steps per second of the stock-YADE drum, beside the native engine (SPEC §12).
+"""Particle-steps per second of the stock-YADE drum, beside the native engine (docs/commands.md, bench).
 
 ``bench_yade(n_target_or_config, steps, threads)`` times ``steps`` YADE steps in the same
 dense flowing state the native bench uses (:func:`drumdem.bench.prepared_state`: R = 20 d,
@@ -11,7 +11,7 @@ shear history there) and then ``steps`` timed ones (wall clock, ``O.step()`` loo
 Each measurement runs in its own process (``/usr/bin/python3 -m drumdem.backends.yade_bench
 --worker ...``) with ``OMP_NUM_THREADS`` set before YADE is imported: YADE fixes its thread
 count at import, and the bench process stays free of YADE. Nothing listens (headless
-import, SPEC §13).
+import, README, the stock-YADE backend).
 
 Default steps: ``./drumdem bench --backend both`` passes min(steps, 500); YADE at
 ~1e6 particle-steps/s takes ~5 s for 500 steps of the 9.5k-grain case.

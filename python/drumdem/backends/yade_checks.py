@@ -1,5 +1,5 @@
 """YADE's own restitution and sliding measurements, the set-ups of :mod:`drumdem.validate`,
-so the two engines can be compared number by number (SPEC §11, §13).
+so the two engines can be compared number by number (docs/commands.md; README, the stock-YADE backend).
 
 YADE side (stock ``Law2_ScGeom_ViscElPhys_Basic``, materials from
 :func:`drumdem.backends.yade.material_values`, i.e. the contact constants of a default

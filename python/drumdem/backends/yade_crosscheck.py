@@ -1,5 +1,5 @@
 """Cross-check of the two backends on one small drum: the same RunConfig, the
-spring–slider law, the same protocol (SPEC §6) and the same measurement code
+spring–slider law, the same protocol (docs/physics.md, protocol) and the same measurement code
 (:class:`drumdem.measure.FreeSurfaceProfile`), native engine vs stock YADE.
 
 The sampled window is cut into ``blocks`` consecutive blocks; each block gives a slice
@@ -50,7 +50,7 @@ def crosscheck_config(case="quick", backend="native") -> RunConfig:
 
 
 def profile_blocks(config: RunConfig, blocks: int, threads: int = 1, log=None) -> dict:
-    """Run the protocol of SPEC §6 (as drumdem.protocol does: fill, settle to KE/grain <
+    """Run the protocol of docs/physics.md, protocol (as drumdem.protocol does: fill, settle to KE/grain <
     settle_ke m g d checked every settle_check, rotate, discard the transient, sample every
     period/samples_per_rotation) and return the window's slice profile per block:
     ``{"x_over_R", "y_over_R" (blocks, bins), "diagnostics", "info", "seconds", ...}``."""

@@ -1,5 +1,5 @@
 #pragma once
-// The paper's contact law (SPEC §3), written once and used by every contact: grain–grain,
+// The paper's contact law (docs/physics.md, contact law), written once and used by every contact: grain–grain,
 // grain–cylinder and grain–end-plate. A wall is a body of infinite mass and infinite radius
 // (paper: "mimics a flat surface"), so it only changes the contact point and the partner's
 // velocity there, not the law.
@@ -57,13 +57,13 @@ struct ContactParams {
     double kt = 2.0 / 7.0 * 4e4;  ///< tangential spring k_t [N/m] (spring–slider law only)
 };
 
-/// Which tangential law (SPEC §3). The paper's is the default.
+/// Which tangential law (docs/physics.md, contact law). The paper's is the default.
 enum class TangentialLaw {
     RegularizedCoulomb = 0,  ///< history-free F_t = −min(γ_t|v_t|, μF_n) v_t/|v_t|
     SpringSlider = 1,        ///< Cundall–Strack: spring k_t with history, capped at μF_n
 };
 
-/// Normal force magnitude, positive when repulsive: F_n = k_n δ + γ_n δ̇ (SPEC §3),
+/// Normal force magnitude, positive when repulsive: F_n = k_n δ + γ_n δ̇ (docs/physics.md, contact law),
 /// clipped at zero when `clip` (never attractive, as in LAMMPS, MercuryDPM and YADE).
 inline double normalForce(const ContactParams& p, double delta, double vn, bool clip) {
     const double fn = p.kn * delta + p.gammaN * vn;
@@ -82,7 +82,7 @@ inline Vec3 regularizedCoulomb(const ContactParams& p, const Vec3& vt, double fn
     return (-cap / std::sqrt(vt2)) * vt;              // sliding: exactly μF_n against v_t
 }
 
-/// Explicit stability of the viscous branch of the regularized Coulomb law (SPEC §5).
+/// Explicit stability of the viscous branch of the regularized Coulomb law (docs/physics.md, time integration).
 /// Below the cap, F_t = −γ_t v_t. Over one step of length dt the slip velocity of an isolated
 /// contact changes by −γ_t v_t dt (1/m_i + 1/m_j + r_i²/I_i + r_j²/I_j) restricted to the
 /// tangent plane; with I = 2/5 m r² each rotation adds 5/2 of its translation, so
@@ -106,7 +106,7 @@ inline double cappedGammaT(double gammaT, double mEff, double dt) {
     return gammaT < g ? gammaT : g;
 }
 
-/// Cundall–Strack spring–slider (SPEC §3, second law; the closest stock-YADE law).
+/// Cundall–Strack spring–slider (docs/physics.md, contact law, second law; the closest stock-YADE law).
 /// `xi` is the stored tangential spring elongation of this contact, as seen from body i.
 /// It is first turned into the current tangent plane (keeping its length, as LAMMPS does
 /// with its shear history), then stretched by v_t dt; the force −k_t ξ is capped at μF_n,
@@ -130,7 +130,7 @@ inline Vec3 springSlider(const ContactParams& p, const Vec3& n, const Vec3& vt, 
     return ft;
 }
 
-/// Contact damping ratio ζ = γ_n / (2 sqrt(k_n m_eff)) (SPEC §3).
+/// Contact damping ratio ζ = γ_n / (2 sqrt(k_n m_eff)) (docs/physics.md, contact law).
 inline double dampingRatio(const ContactParams& p, double mEff) {
     return p.gammaN / (2.0 * std::sqrt(p.kn * mEff));
 }
@@ -139,7 +139,7 @@ inline double restitutionNoClip(const ContactParams& p, double mEff) {
     const double z = dampingRatio(p, mEff);
     return std::exp(-M_PI * z / std::sqrt(1.0 - z * z));
 }
-/// Contact duration t_c = π / sqrt(k_n/m_eff (1 − ζ²)) (SPEC §5).
+/// Contact duration t_c = π / sqrt(k_n/m_eff (1 − ζ²)) (docs/physics.md, time integration).
 inline double contactTime(const ContactParams& p, double mEff) {
     const double z = dampingRatio(p, mEff);
     return M_PI / std::sqrt(p.kn / mEff * (1.0 - z * z));

@@ -1,5 +1,5 @@
 #pragma once
-// The Λ model of the free surface (SPEC §8; Taberlet, Richard & Hinch 2006, Eqs. 6–7).
+// The Λ model of the free surface (docs/physics.md, the Lambda model; Taberlet, Richard & Hinch 2006, Eqs. 6–7).
 //
 // In reduced coordinates x̃ = x/R, ỹ = y/R the surface obeys (Eq. 7)
 //

@@ -1,8 +1,8 @@
 #pragma once
-// Measurements on frames of a drum run (SPEC §7): the free-surface profile and the
+// Measurements on frames of a drum run (docs/physics.md, measurements): the free-surface profile and the
 // z-averaged velocity field in the side-view (x–y) plane.
 //
-// Frame (SPEC §1): drum axis z, gravity −y, x horizontal, radius R, length L, plates at
+// Frame (docs/physics.md, frame and units): drum axis z, gravity −y, x horizontal, radius R, length L, plates at
 // z = 0 and z = L (or axially periodic with period L).
 //
 // Analysis objects in the freud style: configure once (geometry and bin sizes, validated,
@@ -60,7 +60,7 @@ struct BinnedMoments {
 };
 
 // Free surface y_top(x) = max(y_i + r_i) over grains whose centre x falls in the bin ("the
-// top of the highest grain located at x", paper Fig. 5; SPEC §7). Bins of width ≈ binWidth
+// top of the highest grain located at x", paper Fig. 5; docs/physics.md, measurements). Bins of width ≈ binWidth
 // across [−R, R]; axial slices of width ≈ sliceWidth across [0, L]
 // (nSlices = max(1, round(L/sliceWidth))).
 //

@@ -1,7 +1,7 @@
 #pragma once
-// Soft-sphere DEM of a rotating drum (SPEC §2–§6): the engine behind `./drumdem run`.
+// Soft-sphere DEM of a rotating drum (docs/physics.md, grains to protocol): the engine behind `./drumdem run`.
 //
-// One time step is this ordered list (velocity Verlet, SPEC §5):
+// One time step is this ordered list (velocity Verlet, docs/physics.md, time integration):
 //   1. kick      v += F/m dt/2,  ω += T/I dt/2
 //   2. drift     x += v dt       (z wrapped when the drum is axially periodic)
 //   3. collide   rebuild the Verlet list if a grain moved more than skin/2 since the last
@@ -22,7 +22,7 @@
 
 namespace drumdem {
 
-/// Grain kinds: the bidisperse mixture of SPEC §2.
+/// Grain kinds: the bidisperse mixture of docs/physics.md, grains.
 enum GrainKind : std::uint8_t { Large = 0, Small = 1 };
 /// Walls, in the order of SimParams::wall (their geometry: Walls.h).
 enum WallId { Cylinder = 0, PlateBottom = 1, PlateTop = 2 };
@@ -117,7 +117,7 @@ public:
     std::int64_t addParticles(const std::vector<double>& xyz, const std::vector<double>& radius,
                               const std::vector<std::uint8_t>& kind,
                               const std::vector<double>& vel = {});
-    /// Random sequential insertion (SPEC §6 step 2) of grains with the given radii/kinds, in
+    /// Random sequential insertion (docs/physics.md, protocol step 2) of grains with the given radii/kinds, in
     /// order, at random non-overlapping positions inside the drum (gap ≥ `gap` [m] to every
     /// grain and wall), seeded. Stops at the first grain that finds no place in
     /// `maxAttempts` tries; returns how many were inserted.

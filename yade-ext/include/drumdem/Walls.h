@@ -1,5 +1,5 @@
 #pragma once
-// The analytic walls (SPEC §4) as a list of geometry objects. A wall is a body of infinite
+// The analytic walls (docs/physics.md, walls) as a list of geometry objects. A wall is a body of infinite
 // mass and radius that turns rigidly with the drum; all a contact needs from it is
 //   - whether a grain touches it, the overlap δ and the unit normal n (grain → wall),
 //   - the wall's velocity at the contact point (Ω ẑ × c for every wall of the drum),
