@@ -136,6 +136,27 @@ def _initial_guess(x, y, lam, a, mu_w_fixed):
     return float(mu_i), beta
 
 
+def profile_arrays(x, y, sigma, x_max):
+    """The bins a profile fit uses: x/R, y/R and σ as flat float arrays of one length (σ = 1
+    without one; bins with σ <= 0 or NaN get the median of the positive σ), keeping the bins
+    with finite x, y and |x̃| <= x_max. Raises InputError on mismatched lengths or no usable σ."""
+    x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
+    if x.shape != y.shape:
+        raise InputError("profile", f"{x.size} x, {y.size} y", "x and y differ in length")
+    if sigma is None:
+        sig = np.ones_like(x)
+    else:
+        sig = np.asarray(sigma, float).ravel().copy()
+        if sig.shape != x.shape:
+            raise InputError("sigma", f"{sig.size} values", f"need one per bin ({x.size})")
+        good = np.isfinite(sig) & (sig > 0)
+        if not good.any():
+            raise InputError("sigma", "all <= 0", "no positive σ; fit without σ instead")
+        sig[~good] = np.median(sig[good])
+    keep = np.isfinite(x) & np.isfinite(y) & (np.abs(x) <= x_max)
+    return x[keep], y[keep], sig[keep]
+
+
 def least_squares_fit(residuals, p0, lower, upper, n_points, n_params, *, unit_weights, scale_errors="auto"):
     """The least-squares core of every profile fit (:func:`fit_profile`, :func:`joint_fit`):
     trust-region reflective least squares of the weighted residuals within the bounds, χ², dof,
@@ -194,21 +215,7 @@ def fit_profile(x, y, sigma=None, *, lam, a=1.0, mu_w=None, fit_a=False, offset=
         raise InputError("lambda", lam, f"{'μ_w' if fit_mu_w else 'a'} is not identifiable at "
                                         "Λ = 0 (β = μ_w Λ/sqrt(a) = 0); fix μ_w")
 
-    x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
-    if x.shape != y.shape:
-        raise InputError("profile", f"{x.size} x, {y.size} y", "x and y differ in length")
-    if sigma is None:
-        sig = np.ones_like(x)
-    else:
-        sig = np.asarray(sigma, float).ravel().copy()
-        if sig.shape != x.shape:
-            raise InputError("sigma", f"{sig.size} values", f"need one per bin ({x.size})")
-        good = np.isfinite(sig) & (sig > 0)
-        if not good.any():
-            raise InputError("sigma", "all <= 0", "no positive σ; fit without σ instead")
-        sig[~good] = np.median(sig[good])
-    keep = np.isfinite(x) & np.isfinite(y) & (np.abs(x) <= x_max)
-    x, y, sig = x[keep], y[keep], sig[keep]
+    x, y, sig = profile_arrays(x, y, sigma, x_max)
 
     names = (["mu_i"] if mu_i is None else []) + (["a"] if fit_a else (["mu_w"] if fit_mu_w else [])) + \
         (["y0"] if offset else [])

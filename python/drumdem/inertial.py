@@ -45,7 +45,7 @@ import numpy as np
 from . import _drumdem, physics
 from .errors import InputError
 from .fileio import finite_or_none
-from .fit import FitResult, least_squares_fit
+from .fit import FitResult, least_squares_fit, profile_arrays
 from .metrics import model_s_index, s_index, shape_metrics
 from .model import SurfaceProfile
 
@@ -327,21 +327,7 @@ def fit_inertial_profile(x, y, sigma=None, *, lam, inertia, a=1.0, omega_ratio=1
         raise InputError("lambda", lam, "μ_w is not identifiable at Λ = 0 (no end plates: "
                                         "β = μ_w Λ sqrt(ω̂/a) = 0); fix μ_w")
 
-    x, y = np.asarray(x, float).ravel(), np.asarray(y, float).ravel()
-    if x.shape != y.shape:
-        raise InputError("profile", f"{x.size} x, {y.size} y", "x and y differ in length")
-    if sigma is None:
-        sig = np.ones_like(x)
-    else:
-        sig = np.asarray(sigma, float).ravel().copy()
-        if sig.shape != x.shape:
-            raise InputError("sigma", f"{sig.size} values", f"need one per bin ({x.size})")
-        good = np.isfinite(sig) & (sig > 0)
-        if not good.any():
-            raise InputError("sigma", "all <= 0", "no positive σ; fit without σ instead")
-        sig[~good] = np.median(sig[good])
-    keep = np.isfinite(x) & np.isfinite(y) & (np.abs(x) <= x_max)
-    x, y, sig = x[keep], y[keep], sig[keep]
+    x, y, sig = profile_arrays(x, y, sigma, x_max)
 
     names = (["mu_i"] if mu_i is None else []) + (["mu_w"] if fit_mu_w else []) + \
         (["y0"] if offset else [])

@@ -148,18 +148,13 @@ def _model(args, mu_i, mu_w, lam, inertia, groups):
 
 def run_model(args):
     """``drumdem model --inertial``: the surface, h and u across the drum."""
-    from .model import _need
+    from .model import _need, check_start
     if args.euler is not None:
         raise InputError("--euler", args.euler, "the Euler scheme is Eq. 7's only; drop it with --inertial")
     if args.figure3:
         raise InputError("--figure3", args.figure3, "Fig. 3 is Eq. 7's; drop it with --inertial")
     mu_i, mu_w = _need(args.mu_i, "--mu-i"), _need(args.mu_w, "--mu-w")
-    if args.fill is not None and args.y0 is not None:
-        raise InputError("--fill", args.fill, "give either --fill or --y0, not both")
-    if args.fill is not None and not (0 < args.fill < 1):
-        raise InputError("--fill", args.fill, "must lie strictly between 0 and 1")
-    if args.y0 is not None and not abs(args.y0) < 1:
-        raise InputError("--y0", args.y0, "must lie inside the drum, |ỹ0| < 1")
+    check_start(args)
     if args.n < 2:
         raise InputError("--n", args.n, "need at least 2 points")
     lam, inertia, groups, source = resolve(args)

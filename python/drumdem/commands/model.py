@@ -41,6 +41,16 @@ def register(subparsers):
     p.set_defaults(func=run)
 
 
+def check_start(args):
+    """The start of a model surface: --fill (a filling fraction) or --y0 (ỹ at x̃ = 0), not both."""
+    if args.fill is not None and args.y0 is not None:
+        raise InputError("--fill", args.fill, "give either --fill or --y0, not both")
+    if args.fill is not None and not (0 < args.fill < 1):
+        raise InputError("--fill", args.fill, "must lie strictly between 0 and 1")
+    if args.y0 is not None and not abs(args.y0) < 1:
+        raise InputError("--y0", args.y0, "must lie inside the drum, |ỹ0| < 1")
+
+
 def _need(value, key):
     if value is None:
         raise InputError(key, None, "required (or use --figure3)")
@@ -68,12 +78,7 @@ def run(args):
 
     mu_i, mu_w, lam = _need(args.mu_i, "--mu-i"), _need(args.mu_w, "--mu-w"), \
         _need(args.lam, "--lambda")
-    if args.fill is not None and args.y0 is not None:
-        raise InputError("--fill", args.fill, "give either --fill or --y0, not both")
-    if args.fill is not None and not (0 < args.fill < 1):
-        raise InputError("--fill", args.fill, "must lie strictly between 0 and 1")
-    if args.y0 is not None and not abs(args.y0) < 1:
-        raise InputError("--y0", args.y0, "must lie inside the drum, |ỹ0| < 1")
+    check_start(args)
     if args.euler is not None and not (2e-8 <= args.euler <= 0.5):
         raise InputError("--euler", args.euler, "Euler step h must lie in [2e-8, 0.5] (units of R)")
     if args.n < 2:
