@@ -41,3 +41,13 @@ def sim_params(**attrs):
 def free_params(**attrs):
     """SimParams of grains in free space: no cylinder, no plates, no gravity; then `attrs`."""
     return sim_params(cylinder=False, plates=False, gravity=[0.0, 0.0, 0.0], **attrs)
+
+
+def one_line_error(r, *needles):
+    """A refused command: exit 2, one line on stderr (no traceback) holding every needle."""
+    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]

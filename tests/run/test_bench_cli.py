@@ -7,20 +7,11 @@ import pytest
 
 from drumdem import bench
 
-from _shared import run_cli
+from _shared import one_line_error, run_cli
 
 
 def drumdem(*args):
     return run_cli(*args, timeout=120)
-
-
-def one_line_error(r, *needles):
-    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
 
 
 @pytest.mark.parametrize("args,needles", [

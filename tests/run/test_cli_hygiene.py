@@ -16,7 +16,7 @@ from drumdem import protocol
 from drumdem.config import RunConfig
 from drumdem.errors import InputError
 
-from _shared import DRUMDEM, ROOT, TINY_TOML, run_cli
+from _shared import one_line_error, DRUMDEM, ROOT, TINY_TOML, run_cli
 
 TINY = str(TINY_TOML)
 SHORT = ["--set", "protocol.transient_rotations=0.1", "--set", "protocol.window_rotations=0.1"]
@@ -25,15 +25,6 @@ SHORT_RAW = {"protocol": {"transient_rotations": 0.1, "window_rotations": 0.1}}
 
 def drumdem(*args, **kw):
     return run_cli(*args, **kw)
-
-
-def one_line_error(r, *needles):
-    assert r.returncode == 2, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
 
 
 def tiny_config(**sections):
