@@ -132,3 +132,49 @@ def test_cli_only_summary_without_figures(tmp_path):
     assert "numbers only" in r.stdout and not any(root.glob("*.png"))
     summary = json.loads((root / "summary.json").read_text())
     assert summary["complete"] == 3 and summary["collapse"] and summary["stiffness"]
+
+
+def _paper_study(tmp_path, figure):
+    study, root = _fake_study(tmp_path)
+    paper = Study({"study": {"name": "fake", "zip": {"drum.omega": [0.4, 0.4, 0.8], "run.seed": [1, 2, 3]},
+                             "figures": [figure]}, **TABLES})
+    assert [p.folder_name for p in paper.points] == [p.folder_name for p in study.points]
+    return paper, root
+
+
+def test_paper_panels_lay_the_runs_out_as_the_paper_with_their_shape_numbers(tmp_path):
+    figure = {"name": "paper_panels", "file": "paper_fig2.png", "title": "Fig. 2",
+              "panels": [2, "L = 50 d: not run (its cost)", 0],
+              "captions": ["frictional plates: S shape", "longer drum", "frictionless plates: flat"]}
+    study, root = _paper_study(tmp_path, figure)
+    quiet = lambda *_: None  # noqa: E731
+    summary = summarize(study, root, log=quiet)
+    numbers = summary["figures"]["paper_panels:paper_fig2.png"]
+    assert numbers["file"] == "paper_fig2.png" and (root / "paper_fig2.png").is_file()
+    a, b, c = numbers["panels"]
+    assert [a["panel"], b["panel"], c["panel"]] == ["a", "b", "c"]
+    assert a["point"] == 2 and a["caption"] == "frictional plates: S shape"
+    assert a["S"] == pytest.approx(0.2) and c["S"] == pytest.approx(0.0)   # each run's own row
+    assert {k: a[k] for k in ("slope_foot", "slope_top")} == {
+        k: summary["runs"][2][k] for k in ("slope_foot", "slope_top")}
+    assert b == {"panel": "b", "caption": "longer drum", "point": None, "status": "not run",
+                 "text": "L = 50 d: not run (its cost)"}
+    bare = summarize(study, root, log=quiet, figures=False)
+    assert _without_files(bare["figures"]) == _without_files(summary["figures"])
+
+
+@pytest.mark.parametrize("change, key", [
+    ({"file": "../up.png"}, "file"),
+    ({"file": "fig.svg"}, "file"),
+    ({"panels": []}, "panels"),
+    ({"panels": [0, 7]}, "panels[1]"),
+    ({"panels": [0, True]}, "panels[1]"),
+    ({"captions": ["only one"]}, "captions"),
+])
+def test_paper_panels_refuse_a_bad_layout_in_one_line(tmp_path, change, key):
+    from drumdem.errors import InputError
+
+    figure = {"name": "paper_panels", "file": "p.png", "panels": [0, 1], "captions": ["a", "b"], **change}
+    with pytest.raises(InputError) as err:
+        Study({"study": {"name": "fake", "zip": {"drum.omega": [0.4, 0.8]}, "figures": [figure]}, **TABLES})
+    assert f"study.figures[0].{key}" in str(err.value) and "\n" not in str(err.value)

@@ -30,6 +30,7 @@ STUDY_KEYS = ("name", "description", "base", "grid", "zip", "jobs", "threads", "
 # has nothing it can draw.
 FIGURES: dict[str, dict[str, tuple]] = {
     "side_views": {"columns": (int, None)},
+    "paper_panels": {"file": (str, None), "panels": (list, None), "captions": (list, None), "title": (str, None)},
     "fig4_series": {"series": (str, "Lambda")},
     "fig5_collapse": {"tolerance": (float, 0.005)},
     "s_vs_lambda": {"lambda_max": (float, None)},
@@ -353,12 +354,30 @@ class Study:
                 except (KeyError, TypeError):
                     raise InputError(f"{self._where}: study.figures[{i}].series", opts["series"],
                                      "must be 'Lambda', 'N', 'Fr' or a config key like drum.L_over_d") from None
+            if name == "paper_panels":
+                self._check_paper_panels(i, opts)
             if name == "stiffness":
                 if opts["error"] not in ("sem", "std"):
                     raise InputError(f"{self._where}: study.figures[{i}].error", opts["error"], "one of sem, std")
                 if not 0 <= opts["reference"] < len(self.points):
                     raise InputError(f"{self._where}: study.figures[{i}].reference", opts["reference"],
                                      f"must be a point index 0..{len(self.points) - 1}")
+
+    def _check_paper_panels(self, i, opts):
+        where = f"{self._where}: study.figures[{i}]"
+        file, panels, captions = opts["file"], opts["panels"], opts["captions"]
+        if not file or not file.endswith(".png") or "/" in file or "\\" in file or file.startswith("."):
+            raise InputError(f"{where}.file", file, "must be a plain file name ending in .png")
+        if not panels:
+            raise InputError(f"{where}.panels", panels, "must be a non-empty list of point indices or texts")
+        for k, entry in enumerate(panels):
+            ok = isinstance(entry, str) or (isinstance(entry, int) and not isinstance(entry, bool)
+                                             and 0 <= entry < len(self.points))
+            if not ok:
+                raise InputError(f"{where}.panels[{k}]", entry,
+                                 f"must be a point index 0..{len(self.points) - 1} or a text for a case not run")
+        if captions is not None and (len(captions) != len(panels) or not all(isinstance(c, str) for c in captions)):
+            raise InputError(f"{where}.captions", captions, f"must be {len(panels)} texts, one per panel")
 
     @classmethod
     def from_file(cls, path, overrides=()):

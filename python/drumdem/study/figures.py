@@ -6,6 +6,7 @@ the summary is computed here, and no picture of a run is reused.
 from __future__ import annotations
 
 import math
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -85,31 +86,45 @@ def _edges(centres):
     return np.concatenate([[2 * centres[0] - mid[0]], mid, [2 * centres[-1] - mid[-1]]])
 
 
-def side_views_figure(ctx, columns=None):
+def side_views_figure(ctx, columns=None, panels=None, captions=None, title=None):
     """Fig. 2-like side views side by side, drawn from each run's data: its mean speed
     field (flow.csv) on one colour scale shared by every panel (one colour bar), the
     measured surface (profile.csv) and the joint-fit model; a run without flow.csv shows
-    its bed below the surface; runs not complete as empty panels. Returns (figure, the
-    shared matplotlib Normalize)."""
+    its bed below the surface; runs not complete as empty panels. ``panels`` lays the views
+    out as one of the paper's figures: each entry a point index, or a text standing for a
+    case not run (an empty panel carrying it); ``captions`` one line per panel (what the
+    paper shows there), under the panel letter. Returns (figure, the shared Normalize)."""
     import matplotlib.colors as mcolors
 
     plt = _plt()
-    pts = ctx.study.points
+    pts = {p.index: p for p in ctx.study.points}
+    entries = list(pts) if panels is None else list(panels)
     byidx = {r.point.index: r for r in ctx.runs}
     fields, (vmin, vmax) = side_view_fields(ctx.runs)
     norm = mcolors.Normalize(vmin=vmin, vmax=vmax)
-    n = len(pts)
+    n = len(entries)
     ncol = columns or min(n, 3)
     nrow = math.ceil(n / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 4.0 * nrow), dpi=120, squeeze=False)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 4.3 * nrow), dpi=120, squeeze=False)
     for ax in axes.flat[n:]:
         ax.axis("off")
     mesh = None
     xs = np.linspace(-1, 1, 401)
-    for ax, p in zip(axes.flat, pts):
+    for k, (ax, entry) in enumerate(zip(axes.flat, entries)):
+        head = f"{chr(ord('a') + k)}) {captions[k]}\n" if captions else ""
+        if isinstance(entry, str):  # a case of the paper not run here
+            ax.set_title(head.rstrip(), fontsize=9)
+            _circle(ax, color="0.8")
+            ax.text(0.5, 0.5, textwrap.fill(entry, 30), ha="center", va="center", fontsize=8,
+                    transform=ax.transAxes)
+            ax.set_xlim(-1.05, 1.05)
+            ax.set_ylim(-1.05, 1.05)
+            ax.set_aspect("equal")
+            ax.axis("off")
+            continue
+        p = pts[entry]
         run = byidx.get(p.index)
-        title = f"{p.label}\nΛ={p.config.lam():.3f}"
-        ax.set_title(title, fontsize=9)
+        ax.set_title(f"{head}{p.label}\nΛ={p.config.lam():.3f}", fontsize=9)
         if run is None:
             ax.text(0.5, 0.5, f"{ctx.rows[p.index]['status']}", ha="center", va="center", transform=ax.transAxes)
             ax.axis("off")
@@ -126,6 +141,9 @@ def side_views_figure(ctx, columns=None):
         _circle(ax, color="k")
         if ctx.jf is not None:
             ax.plot(xs, ctx.model_y(run, xs), "k--", lw=0.9, label="model")
+        if panels is not None:
+            ax.text(0.03, 0.97, _shape_text(ctx.rows[p.index]), ha="left", va="top", fontsize=7,
+                    transform=ax.transAxes)
         ax.set_xlim(-1.05, 1.05)
         ax.set_ylim(-1.05, 1.05)
         ax.set_aspect("equal")
@@ -133,13 +151,30 @@ def side_views_figure(ctx, columns=None):
         ax.legend(fontsize=7, loc="lower right")
     if mesh is not None:
         fig.colorbar(mesh, ax=list(axes.flat), label="mean speed [m/s] (flow.csv, one scale)", shrink=0.8)
-    fig.suptitle(f"{ctx.study.name}: side views", fontsize=11)
+    fig.suptitle(title or f"{ctx.study.name}: side views", fontsize=11)
     return fig, norm
+
+
+def _shape_text(row):
+    """The shape numbers of a run's summary row, as printed on a paper-layout panel."""
+    def pm(key):
+        v, e = row.get(key), row.get(f"{key}_err")
+        if v is None:
+            return "–"
+        return f"{v:.3f}" + (f" ± {e:.3f}" if e is not None else "")
+    return f"S = {pm('S')}\nfoot slope {pm('slope_foot')}\ntop slope {pm('slope_top')}"
 
 
 def draw_side_views(ctx, numbers, plot, columns=None):
     fig, _ = side_views_figure(ctx, columns)
     return _savefig(fig, ctx.root / "side_views.png")
+
+
+def draw_paper_panels(ctx, numbers, plot, file, panels, captions=None, title=None):
+    """One of the paper's figures rebuilt from the study's runs: the side views in the
+    paper's panel order with the paper's caption of each panel and our shape numbers."""
+    fig, _ = side_views_figure(ctx, columns=len(panels), panels=panels, captions=captions, title=title)
+    return _savefig(fig, ctx.root / file)
 
 
 def draw_series(ctx, numbers, plot, series="Lambda"):
@@ -312,6 +347,6 @@ def draw_groups(ctx, numbers, plot, by="time.stiffness", within=None, reference=
 
 
 # figure name → drawer(ctx, numbers, plot data, **options) → file name in the study folder
-DRAWERS = {"side_views": draw_side_views, "fig4_series": draw_series, "fig5_collapse": draw_collapse,
+DRAWERS = {"side_views": draw_side_views, "paper_panels": draw_paper_panels, "fig4_series": draw_series, "fig5_collapse": draw_collapse,
            "s_vs_lambda": draw_s_vs_lambda, "eq1": draw_eq1, "stiffness": draw_stiffness,
            "groups": draw_groups}

@@ -417,11 +417,38 @@ def groups_numbers(ctx, by="time.stiffness", within=None, reference=None):
     return {"groups": table}, SimpleNamespace(by=by, within=within, table=table, summaries=summaries)
 
 
+def paper_panels_numbers(ctx, file, panels, captions=None, title=None):
+    """The numbers of a paper-layout figure: per panel, the paper's caption and the run's
+    shape (S, the slope of each end, the mean slope, the bed's rotation rate), or the text
+    of a case not run."""
+    out = []
+    for k, entry in enumerate(panels):
+        item = {"panel": chr(ord("a") + k), "caption": captions[k] if captions else None}
+        if isinstance(entry, str):
+            item.update(point=None, status="not run", text=entry)
+        else:
+            row = ctx.rows[entry]
+            item.update(point=entry, label=row.get("label"), status=row.get("status"),
+                        **{key: row.get(key) for key in PANEL_NUMBERS})
+        out.append(item)
+    return {"title": title, "panels": out}, None
+
+
+PANEL_NUMBERS = ("Lambda", "Fr", "N", "S", "S_err", "slope_foot", "slope_foot_err", "slope_top",
+                 "slope_top_err", "mean_slope", "mean_slope_err", "omega_bed_over_omega")
+
+
 # figure name → its numbers (summary.json "figures"[name], and the top-level "collapse",
 # "stiffness", "eq1", "groups")
-NUMBERS = {"side_views": _no_numbers, "fig4_series": series_numbers, "fig5_collapse": collapse_numbers,
+NUMBERS = {"side_views": _no_numbers, "paper_panels": paper_panels_numbers, "fig4_series": series_numbers, "fig5_collapse": collapse_numbers,
            "s_vs_lambda": s_vs_lambda_numbers, "eq1": eq1_numbers, "stiffness": stiffness_numbers,
            "groups": groups_numbers}
+
+
+def figure_key(name, opts):
+    """A figure's key in summary.json "figures": its name, or name:file for a figure kind a
+    study may draw more than once (paper_panels)."""
+    return f"{name}:{opts['file']}" if opts.get("file") else name
 
 
 def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, figures=True) -> dict:
@@ -488,14 +515,15 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, fi
     # the numbers of every figure, then (with ``figures``) the figure drawn from them
     ctx = SummaryContext(study, root, runs, jf, rows, log)
     for name, opts in study.figures:
+        key = figure_key(name, opts)
         try:
             numbers, plot = NUMBERS[name](ctx, **opts)
             if figures and "skipped" not in numbers:
                 numbers = {"file": DRAWERS[name](ctx, numbers, plot, **opts), **numbers}
-            summary["figures"][name] = numbers
+            summary["figures"][key] = numbers
         except Exception as err:  # noqa: BLE001 - a figure never stops the summary
-            summary["figures"][name] = {"error": f"{type(err).__name__}: {err}"}
-            log(f"warning: figure {name} failed: {err}")
+            summary["figures"][key] = {"error": f"{type(err).__name__}: {err}"}
+            log(f"warning: figure {key} failed: {err}")
     for name, info in summary["figures"].items():
         for key in ("collapse", "stiffness", "eq1", "groups"):
             if isinstance(info, dict) and key in info:
