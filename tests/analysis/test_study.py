@@ -231,7 +231,8 @@ def test_the_study_files_exist():
 
 
 @pytest.mark.parametrize("path", STUDY_FILES, ids=lambda f: os.path.relpath(f, ROOT / "studies"))
-def test_every_study_file_expands(path):
+def test_every_study_file_expands(path, monkeypatch):
+    monkeypatch.chdir(ROOT)  # study.reuse names folders from the repository root
     s = Study.from_file(path)
     assert s.points and len({p.folder_name for p in s.points}) == len(s.points)
     for p in s.points:
@@ -249,7 +250,7 @@ def test_every_study_file_expands(path):
                 "stiffness": {0.302}, "paper-fig2": {0.428}, "paper-fig4": {0.302, 0.06, 0.01},
                 "paper-fig5": {0.302}, "stiffness_s": {0.855}, "paper40": {0.302, 0.0, 0.214},
                 "paper-large": {0.06, 0.428, 0.302}, "s_vs_froude": {0.428, 1.047, 0.605, 0.74},
-                "s_vs_lambda": {0.428, 0.214, 0.0}}[s.name]
+                "s_vs_lambda": {0.428, 0.214, 0.0}, "fig5_circles": {0.302}}[s.name]
     assert lams == expected
 
 

@@ -2,6 +2,7 @@
 summary is there whether or not the figures are drawn, and the side views are drawn from the
 runs' data (flow.csv, profile.csv) on one shared colour scale, not from their pictures."""
 import json
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -178,3 +179,43 @@ def test_paper_panels_refuse_a_bad_layout_in_one_line(tmp_path, change, key):
     with pytest.raises(InputError) as err:
         Study({"study": {"name": "fake", "zip": {"drum.omega": [0.4, 0.8]}, "figures": [figure]}, **TABLES})
     assert f"study.figures[0].{key}" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_reuse_reads_another_studys_runs_where_they_are_and_never_runs_them(tmp_path, monkeypatch):
+    """study.reuse: a point whose config hash matches a run of another study is read from
+    there (complete) or left to that study (in flight); only the rest would run here."""
+    from drumdem.study import run_study
+
+    study, root = _fake_study(tmp_path)          # three complete runs in tmp/fake
+    partial = root / study.points[2].folder_name
+    (partial / "run.json").unlink()              # point 2: in flight there (a checkpoint only)
+    (partial / "checkpoint.npz").write_bytes(b"")
+    monkeypatch.chdir(tmp_path)
+    other = Study({"study": {"name": "other", "zip": {"drum.omega": [0.4, 0.8], "run.seed": [2, 3]},
+                             "reuse": ["fake"], "figures": ["s_vs_lambda"]}, **TABLES})
+    here = tmp_path / "results" / "other"
+    folders = [other.folder(p, here) for p in other.points]
+    assert folders == [Path("fake") / study.points[1].folder_name, Path("fake") / study.points[2].folder_name]
+    ran, log = [], []
+    monkeypatch.setattr("drumdem.study.runner._run_local", lambda todo, *a: ran.extend(todo))
+    outcomes = run_study(other, here, jobs=1, log=log.append)
+    assert ran == []                              # nothing of another study is run here
+    assert outcomes[0] == {"status": "done", "skipped": True}
+    assert outcomes[1]["status"] == "partial" and outcomes[1]["elsewhere"] == str(folders[1])
+    summary = summarize(other, here, outcomes, log=lambda *_: None, figures=False)
+    assert summary["complete"] == 1 and summary["runs"][0]["S"] == pytest.approx(0.1)
+    assert summary["runs"][0]["folder"] == str(folders[0])
+    assert summary["incomplete"] == [{"point": 1, "slug": other.points[1].slug, "folder": str(folders[1]),
+                                      "status": "partial", "error": None}]
+
+
+def test_reuse_refuses_a_folder_that_is_not_there(tmp_path, monkeypatch):
+    from drumdem.errors import InputError
+
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(InputError) as err:
+        Study({"study": {"name": "x", "zip": {"drum.omega": [0.4]}, "reuse": ["results/nowhere"]}, **TABLES})
+    assert "study.reuse[0]" in str(err.value) and "results/nowhere" in str(err.value)
+    with pytest.raises(InputError) as err:
+        Study({"study": {"name": "x", "zip": {"drum.omega": [0.4]}, "reuse": "results"}, **TABLES})
+    assert "study.reuse" in str(err.value)

@@ -69,7 +69,7 @@ def main(args):
             c = p.config.cost()
             total += c["hours"]
             print(f"  {p.index:>3}  {st:8} {d['N']:>7} {d['Lambda']:>6.3f} {d['Fr']:>8.2e} "
-                  f"{c['particle_steps'] / 1e9:>11.1f} {c['hours']:>7.2f}  {folder.name}  [{p.label}]")
+                  f"{c['particle_steps'] / 1e9:>11.1f} {c['hours']:>7.2f}  {study.folder_label(folder, root)}  [{p.label}]")
             prog = run_progress(folder, p.config)
             if prog:
                 print(f"         {prog}")

@@ -24,7 +24,7 @@ from ..errors import InputError
 
 __all__ = ["Study", "StudyPoint", "STUDY_KEYS", "FIGURES", "DEFAULT_FIGURES", "RUN_JSON", "CHECKPOINT"]
 
-STUDY_KEYS = ("name", "description", "base", "grid", "zip", "jobs", "threads", "labels", "figures")
+STUDY_KEYS = ("name", "description", "base", "grid", "zip", "jobs", "threads", "labels", "figures", "reuse")
 
 # figure name → option → (type, default); every figure skips (with a note) when the study
 # has nothing it can draw.
@@ -162,6 +162,7 @@ class Study:
             raise InputError(f"{where}: study.description", self.description, "must be a string")
         self.jobs = self._int(st, "jobs", 1, 1)
         self.threads = self._int(st, "threads", None, 0)
+        self.reuse = self._reuse(st.get("reuse", []))
 
         # base ← the study file's own tables ← --set
         merged: dict = {}
@@ -317,6 +318,21 @@ class Study:
                 parts.append(f"{self.labels['names'].get(k, shorts[k])}={_format_value(v)}")
         return ", ".join(parts)
 
+    def _reuse(self, spec):
+        """Folders of other studies whose runs this study reads where they are (same config
+        hash) and never runs itself; relative paths are taken from the current directory,
+        as --out is."""
+        if not isinstance(spec, list) or not all(isinstance(x, str) and x for x in spec):
+            raise InputError(f"{self._where}: study.reuse", spec, "must be a list of study folders (strings)")
+        out = []
+        for k, x in enumerate(spec):
+            path = Path(x)
+            if not path.is_dir():
+                raise InputError(f"{self._where}: study.reuse[{k}]", x, "is not a folder (a study folder "
+                                 "such as results/paper40, relative to the current directory)")
+            out.append(path)
+        return out
+
     def _figures(self, spec):
         if not isinstance(spec, list):
             raise InputError(f"{self._where}: study.figures", spec,
@@ -393,17 +409,32 @@ class Study:
 
     def folder(self, point: StudyPoint, root) -> Path:
         """The point's run folder: <root>/<slug>-<hash>, or an existing folder of another
-        slug with the same config hash (a renamed axis or label does not rerun anything)."""
+        slug with the same config hash (a renamed axis or label does not rerun anything), or
+        the run of the same hash in a study folder of study.reuse."""
         root = Path(root)
         canonical = root / point.folder_name
-        if canonical.exists() or not root.is_dir():
+        if canonical.exists():
             return canonical
         others = {p.folder_name for p in self.points}
-        for cand in sorted(root.glob(f"*-{point.hash}")):
+        for cand in sorted(root.glob(f"*-{point.hash}")) if root.is_dir() else ():
             if cand.is_dir() and cand.name not in others and \
                     ((cand / RUN_JSON).exists() or (cand / CHECKPOINT).exists()):
                 return cand
+        for other in self.reuse:  # the same run made (or being made) by another study
+            for cand in sorted(other.glob(f"*-{point.hash}")):
+                if cand.is_dir() and ((cand / RUN_JSON).exists() or (cand / CHECKPOINT).exists()):
+                    return cand
         return canonical
+
+    @staticmethod
+    def reused(folder, root) -> bool:
+        """Whether a point's folder belongs to another study (study.reuse): read, never run."""
+        return Path(folder).parent.resolve() != Path(root).resolve()
+
+    @staticmethod
+    def folder_label(folder, root) -> str:
+        """The folder as the summary names it: its name, or its path when it is another study's."""
+        return str(folder) if Study.reused(folder, root) else Path(folder).name
 
 
 # =========================================================================================

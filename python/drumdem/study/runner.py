@@ -142,12 +142,15 @@ def run_study(study: Study, root, *, jobs=None, threads=None, scheduler=None, lo
         st = point_status(folder, p.hash)
         if st == "done":
             outcomes[p.index] = {"status": "done", "skipped": True}
+        elif study.reused(folder, root):  # another study's run: it is resumed there, not here
+            outcomes[p.index] = {"status": st, "skipped": True, "elsewhere": str(folder)}
+            log(f"point {p.index}: {st} in {folder} (study.reuse); it is run by its own study, not this one")
         elif st == "conflict":
             outcomes[p.index] = {"status": "failed", "error": f"{folder}/run.json was made by another config "
                                  "(hash differs): move it away"}
         else:
             todo.append((p, folder, st))
-    n_skip = sum(1 for o in outcomes.values() if o.get("skipped"))
+    n_skip = sum(1 for o in outcomes.values() if o.get("skipped") and o["status"] == "done")
     where = (f"Dask scheduler {scheduler}" + (f", at most {limit} at a time" if limit else "")
              if scheduler else f"{jobs} local job(s)")
     log(f"study {study.name}: {len(study.points)} run(s), {n_skip} complete, {len(todo)} to run "

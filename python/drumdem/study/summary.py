@@ -89,7 +89,7 @@ SUMMARY_COLUMNS = ("point", "label", "status", "N", "Lambda", "Fr", "S", "S_err"
 
 
 def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | None, error: str | None,
-         run: "_Run | None" = None):
+         run: "_Run | None" = None, root=None):
     d = p.config.derived()
     res = (rec or {}).get("results") or {}
     row = {"point": p.index, "label": p.label, "status": status}
@@ -124,7 +124,8 @@ def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | Non
                 "fill_fraction": _num(_get(rec, "fill_fraction", "value")),
                 "wall_time_s": _num(_get(rec, "timings", "total")),
                 "resumed": _get(rec, "protocol", "resumed"),
-                "config_hash": p.hash, "folder": folder.name, "error": error or ""})
+                "config_hash": p.hash, "folder": study.folder_label(folder, root or folder.parent),
+                "error": error or ""})
     if run is not None and ("shape" not in res or "bed_rotation" not in res):
         # a run made before run.json held them: from its files, read once
         for k, v in _shape_from_files(run).items():
@@ -476,8 +477,9 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, fi
         if status != "done":
             status = "failed" if error else status
             (failed if status in ("failed", "conflict") else incomplete).append(
-                {"point": p.index, "slug": p.slug, "folder": folder.name, "status": status, "error": error})
-        rows.append(_row(study, p, folder, status, rec, error, run))
+                {"point": p.index, "slug": p.slug, "folder": study.folder_label(folder, root), "status": status,
+                 "error": error})
+        rows.append(_row(study, p, folder, status, rec, error, run, root))
 
     _beta_columns(runs, rows, log)
     summary = {"study": {"name": study.name, "description": study.description,
