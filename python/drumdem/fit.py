@@ -46,8 +46,9 @@ def unphysical(values) -> str | None:
             "profile; fix μ_i from a frictionless or periodic drum of the series and report β")
 
 
-def beyond_plates(values, mu_plate, froude) -> str | None:
-    """None unless the fitted μ_w exceeds the plates' own friction coefficient, else the
+def beyond_plates(values, mu_plate, froude, error=None) -> str | None:
+    """None unless the fitted μ_w exceeds the plates' own friction coefficient (by more than
+    two standard errors when ``error`` is given), else the
     sentence to print beside it. Eq. 1's wall term is the plates' Coulomb friction spread over
     the layer, so μ_w > μ_plate means Eq. 7 ascribes to the plates a curvature they cannot
     make alone: inertia (which grows with Fr, results/s_map/) or a shear constant a ≠ 1
@@ -55,6 +56,8 @@ def beyond_plates(values, mu_plate, froude) -> str | None:
     mu_w = values.get("mu_w")
     if mu_w is None or not math.isfinite(mu_w) or mu_plate is None or mu_w <= mu_plate:
         return None
+    if error is not None and math.isfinite(error) and mu_w - mu_plate <= 2.0 * error:
+        return None  # consistent with the plates' μ within two standard errors
     return (f"μ_w = {mu_w:.3g} exceeds the plates' friction coefficient {mu_plate:g}: read it as "
             f"β = μ_w Λ/sqrt(a), not as a wall friction; at Fr = {froude:.2g} part of the curvature "
             "is inertia, which Eq. 7 leaves out")

@@ -419,9 +419,22 @@ class Eq1Fit:
     n: int
     rms_residual: float
 
+    @property
+    def unphysical(self) -> str | None:
+        """None when both coefficients are >= 0, else the sentence printed beside them: a
+        negative μ_w means tan φ falls where the layer thickens, which no wall friction gives."""
+        bad = [f"{k} = {v:.3g}" for k, v in (("mu_i", self.mu_i), ("mu_w", self.mu_w)) if v < 0]
+        if not bad:
+            return None
+        return (f"unphysical ({', '.join(bad)} < 0): tan φ does not rise with h/L across these "
+                "surfaces, so Eq. 1's wall term is not what sets their local slope")
+
     def as_dict(self):
-        return {k: getattr(self, k) for k in ("mu_i", "mu_w", "mu_i_error", "mu_w_error",
-                                              "n", "rms_residual")}
+        out = {k: getattr(self, k) for k in ("mu_i", "mu_w", "mu_i_error", "mu_w_error",
+                                             "n", "rms_residual")}
+        if self.unphysical:
+            out["unphysical"] = self.unphysical
+        return out
 
 
 def fit_eq1(tan_phi, h_over_L):

@@ -243,3 +243,28 @@ def test_a_wall_term_beyond_the_plates_friction_is_said():
     assert beyond_plates({"mu_i": 0.3}, 0.3, 0.01) is None
     note = beyond_plates({"mu_i": 0.307, "mu_w": 1.138}, 0.3, 0.0052)
     assert "exceeds the plates' friction coefficient 0.3" in note and "β" in note
+    # with its standard error: within two of them of the plates' μ is no excess
+    assert beyond_plates({"mu_w": 0.304}, 0.3, 0.042, error=0.035) is None
+    assert beyond_plates({"mu_w": 0.347}, 0.3, 0.094, error=0.012) is not None
+
+
+def test_a_study_says_when_its_joint_fit_puts_mu_w_beyond_the_plates(tmp_path):
+    """The joint fit of a study beside its note: μ_w far above the plates' μ is read as β."""
+    from drumdem.model import LambdaModel
+    from drumdem.study import Study, summarize
+
+    tables = {"drum": {"R_over_d": 8, "L_over_d": 3}, "time": {"stiffness": 0.01}}
+    study = Study({"study": {"name": "j", "zip": {"drum.omega": [0.4, 0.8]}, "figures": []}, **tables})
+    root = tmp_path / "j"
+    x = np.linspace(-0.95, 0.95, 39)
+    for p in study.points:
+        folder = root / p.folder_name
+        folder.mkdir(parents=True)
+        y = LambdaModel(0.4, 1.2, p.config.lam())(x, 0.0, 0.0, follow_wall=True)  # μ_w = 1.2 ≫ 0.3
+        write_csv(folder / "profile.csv", x, y, 0.002)
+        (folder / "run.json").write_text(json.dumps({"derived": {"config_hash": p.hash, "Lambda": p.config.lam()}}))
+    logged = []
+    summary = summarize(study, root, log=logged.append, figures=False)
+    assert summary["joint_fit"]["mu_w"]["mu_plate=0.3"] == pytest.approx(1.2, rel=1e-3)
+    assert "exceeds the plates' friction coefficient 0.3" in summary["joint_fit"]["beyond_plates"]
+    assert any("exceeds the plates'" in line for line in logged)

@@ -287,6 +287,15 @@ def test_eq1_fit_recovers_known_coefficients():
         measure.fit_eq1([0.3], [0.1])
     with pytest.raises(ValueError):
         measure.fit_eq1([0.3, 0.4], [0.1, 0.1])
+    assert fit.unphysical is None and "unphysical" not in fit.as_dict()
+
+
+def test_eq1_fit_says_unphysical_beside_a_negative_coefficient():
+    q = np.linspace(0.1, 1.0, 12)
+    fit = measure.fit_eq1(0.6 - 0.2 * q, q)           # the slope falls as the layer thickens
+    assert fit.mu_w == pytest.approx(-0.2)
+    assert fit.unphysical.startswith("unphysical (mu_w = -0.2 < 0)")
+    assert fit.as_dict()["unphysical"] == fit.unphysical
 
 
 def test_eq1_pairs_select_well_defined_bins():

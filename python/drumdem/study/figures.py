@@ -269,7 +269,8 @@ def draw_eq1(ctx, numbers, plot):
     fe = plot.fit
     if fe is not None:
         ax.plot(qq, fe.mu_i + fe.mu_w * qq, "k-", lw=1.3,
-                label=f"Eq. 1 fit: μ_i={fe.mu_i:.3f}±{fe.mu_i_error:.3f}, μ_w={fe.mu_w:.2f}±{fe.mu_w_error:.2f}")
+                label=f"Eq. 1 fit: μ_i={fe.mu_i:.3f}±{fe.mu_i_error:.3f}, μ_w={fe.mu_w:.2f}±{fe.mu_w_error:.2f}"
+                + (" (unphysical: μ < 0)" if fe.unphysical else ""))
     mw, _ = ctx.jf.single_mu_w if ctx.jf is not None else (None, None)
     if mw is not None:
         ax.plot(qq, ctx.jf.mu_i + mw * qq, "k--", lw=1.0,

@@ -20,7 +20,7 @@ from ..compare import group_difference, run_summary
 from ..config import G
 from ..fileio import atomic_open, fmt_csv as _fmt_csv, get_path as _get, jsonable, number_or_none as _num
 from ..fileio import read_csv_columns as _read_csv_columns
-from ..fit import fit_profile, joint_fit, read_profile_csv
+from ..fit import beyond_plates, fit_profile, joint_fit, read_profile_csv
 from ..measure import eq1_pairs, fit_eq1
 from ..model import LambdaModel, predicted_s_index
 from .expansion import RUN_JSON, Study, StudyPoint, _format_value
@@ -83,7 +83,7 @@ SUMMARY_COLUMNS = ("point", "label", "status", "N", "Lambda", "Fr", "S", "S_err"
                    "steady_from_rotations", "steady_in_window", "shear_rate", "h_over_d", "a_measured", "Lambda_a",
                    "fit_mu_i", "fit_mu_i_err", "fit_mu_w", "fit_mu_w_err", "fit_y0",
                    "fit_unphysical", "mu_i_ref", "beta", "beta_err",
-                   "eq1_mu_i", "eq1_mu_i_err", "eq1_mu_w", "eq1_mu_w_err",
+                   "eq1_mu_i", "eq1_mu_i_err", "eq1_mu_w", "eq1_mu_w_err", "eq1_unphysical",
                    "max_overlap_over_d", "fill_fraction", "wall_time_s", "resumed",
                    "config_hash", "folder", "error")
 
@@ -120,6 +120,9 @@ def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | Non
                                    any((_num(_get(res, "fit", "values", k)) or 0.0) < 0 for k in ("mu_i", "mu_w"))),
                 "eq1_mu_i": _num(_get(res, "eq1", "mu_i")), "eq1_mu_i_err": _num(_get(res, "eq1", "mu_i_error")),
                 "eq1_mu_w": _num(_get(res, "eq1", "mu_w")), "eq1_mu_w_err": _num(_get(res, "eq1", "mu_w_error")),
+                # the same for the run's Eq. 1 fit (tan φ against h/L)
+                "eq1_unphysical": (None if _get(res, "eq1", "mu_w") is None else
+                                   any((_num(_get(res, "eq1", k)) or 0.0) < 0 for k in ("mu_i", "mu_w"))),
                 "max_overlap_over_d": _num(_get(rec, "diagnostics", "max_overlap_over_d")),
                 "fill_fraction": _num(_get(rec, "fill_fraction", "value")),
                 "wall_time_s": _num(_get(rec, "timings", "total")),
@@ -209,11 +212,16 @@ class SummaryContext:
         k = self.index(run)
         return self.jf.model(k)(x, 0.0, self.jf.y0[k], follow_wall=True)
 
+    def _plate_mu(self, group):
+        mus = [r.plate_mu for r in self.runs if f"mu_plate={_format_value(r.plate_mu)}" == group]
+        return mus[0] if mus else math.inf
+
     def jf_title(self):
         if self.jf is None:
             return "joint fit unavailable"
         parts = [f"μ_i={self.jf.mu_i:.3f}±{self.jf.mu_i_error:.3f}"]
         parts += [f"μ_w={v:.2f}±{self.jf.mu_w_error[g]:.2f}" + (f" ({g})" if len(self.jf.mu_w) > 1 else "")
+                  + (" > plates' μ: read as β" if v - self._plate_mu(g) > 2 * self.jf.mu_w_error[g] else "")
                   for g, v in self.jf.mu_w.items()]
         return "model, joint fit: " + ", ".join(parts)
 
@@ -333,7 +341,8 @@ def eq1_numbers(ctx):
         fe = fit_eq1(t, q)
         info["pooled"] = fe.as_dict()
         ctx.log(f"Eq. 1 pooled over {len(per_run)} run(s), {t.size} bins: μ_i = {fe.mu_i:.3f} ± "
-                f"{fe.mu_i_error:.3f}, μ_w = {fe.mu_w:.3f} ± {fe.mu_w_error:.3f}")
+                f"{fe.mu_i_error:.3f}, μ_w = {fe.mu_w:.3f} ± {fe.mu_w_error:.3f}"
+                + (f" — {fe.unphysical}" if fe.unphysical else ""))
     except ValueError as err:
         info["pooled"] = {"error": str(err)}
     return {"eq1": info}, SimpleNamespace(points=pts, q_max=q.max(), fit=fe)
@@ -505,6 +514,14 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, fi
                                 for g, v in jf.mu_w.items()) or "μ_w not fitted"
             log(f"joint fit over {len(runs)} run(s): μ_i = {jf.mu_i:.3f} ± {jf.mu_i_error:.3f}, {mw_text}, "
                 f"χ²/dof = {jf.reduced_chi2:.2f}")
+            # a μ_w above the plates' own μ is not a wall friction (fit.beyond_plates): say so
+            plates = {g: r.plate_mu for r, g in zip(runs, groups) if g is not None}
+            froude = max(r.point.config.derived()["Fr"] for r in runs)
+            beyond = [b for g, v in jf.mu_w.items()
+                      if (b := beyond_plates({"mu_w": v}, plates.get(g), froude, jf.mu_w_error[g]))]
+            if beyond:
+                summary["joint_fit"]["beyond_plates"] = "; ".join(beyond)
+                log(f"  joint fit: {summary['joint_fit']['beyond_plates']}")
             if jf.mu_i < 0 or any(v < 0 for v in jf.mu_w.values()):
                 note = ("unphysical (a friction coefficient < 0): Eq. 7 with positive frictions does not "
                         "fit these profiles")
