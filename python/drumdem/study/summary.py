@@ -198,6 +198,17 @@ def _shear_columns(m, d: float) -> dict:
 # plot data only to :mod:`drumdem.study.figures`. A study with nothing to compare gives
 # {"skipped": reason}.
 
+def _mu_w_group(run):
+    """The run's μ_w group of the joint fit: one per plate friction; None (no wall term) for
+    frictionless plates on a drum with plates."""
+    return None if run.plate_mu == 0 and not run.periodic else f"mu_plate={_format_value(run.plate_mu)}"
+
+
+def _group_plate_mu(runs, group):
+    """The plates' μ of a joint-fit μ_w group (None if no run is in it)."""
+    return next((r.plate_mu for r in runs if _mu_w_group(r) == group), None)
+
+
 class SummaryContext:
     """What the numbers and the figures of a study see: the study, its folder, the complete
     runs, the joint fit (or None), the summary rows and the log."""
@@ -213,15 +224,15 @@ class SummaryContext:
         return self.jf.model(k)(x, 0.0, self.jf.y0[k], follow_wall=True)
 
     def _plate_mu(self, group):
-        mus = [r.plate_mu for r in self.runs if f"mu_plate={_format_value(r.plate_mu)}" == group]
-        return mus[0] if mus else math.inf
+        return _group_plate_mu(self.runs, group)
 
     def jf_title(self):
         if self.jf is None:
             return "joint fit unavailable"
         parts = [f"μ_i={self.jf.mu_i:.3f}±{self.jf.mu_i_error:.3f}"]
         parts += [f"μ_w={v:.2f}±{self.jf.mu_w_error[g]:.2f}" + (f" ({g})" if len(self.jf.mu_w) > 1 else "")
-                  + (" > plates' μ: read as β" if v - self._plate_mu(g) > 2 * self.jf.mu_w_error[g] else "")
+                  + (" > plates' μ: read as β"
+                     if beyond_plates({"mu_w": v}, self._plate_mu(g), 0.0, self.jf.mu_w_error[g]) else "")
                   for g, v in self.jf.mu_w.items()]
         return "model, joint fit: " + ", ".join(parts)
 
@@ -505,8 +516,7 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, fi
     jf = None
     if runs:
         try:
-            groups = [None if r.plate_mu == 0 and not r.periodic else f"mu_plate={_format_value(r.plate_mu)}"
-                      for r in runs]
+            groups = [_mu_w_group(r) for r in runs]
             jf = joint_fit([r.profile for r in runs], [r.lam for r in runs], groups=groups)
             summary["joint_fit"] = dict(jf.as_dict(), points=[r.point.index for r in runs])
             mw, mwe = jf.single_mu_w
@@ -515,10 +525,9 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, fi
             log(f"joint fit over {len(runs)} run(s): μ_i = {jf.mu_i:.3f} ± {jf.mu_i_error:.3f}, {mw_text}, "
                 f"χ²/dof = {jf.reduced_chi2:.2f}")
             # a μ_w above the plates' own μ is not a wall friction (fit.beyond_plates): say so
-            plates = {g: r.plate_mu for r, g in zip(runs, groups) if g is not None}
             froude = max(r.point.config.derived()["Fr"] for r in runs)
             beyond = [b for g, v in jf.mu_w.items()
-                      if (b := beyond_plates({"mu_w": v}, plates.get(g), froude, jf.mu_w_error[g]))]
+                      if (b := beyond_plates({"mu_w": v}, _group_plate_mu(runs, g), froude, jf.mu_w_error[g]))]
             if beyond:
                 summary["joint_fit"]["beyond_plates"] = "; ".join(beyond)
                 log(f"  joint fit: {summary['joint_fit']['beyond_plates']}")
