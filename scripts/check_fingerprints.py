@@ -3,8 +3,8 @@
 
 For every run folder given (default: results/paper40/*/ and results/s_vs_froude/*/ of this
 checkout that hold a checkpoint.npz or a run.json), compute the engine fingerprint of its
-config (drumdem.engine.NativeEngine.fingerprint) with the build that `import drumdem` finds,
-and compare it with every fingerprint the run recorded: the checkpoint's metadata
+config (drumdem.engine.NativeEngine.fingerprint), in the grains' memory order the run
+continues in, with the build that `import drumdem` finds, and compare it with every fingerprint the run recorded: the checkpoint's metadata
 (`fingerprint`, and `segments[].fingerprint`) and run.json's `segments[].fingerprint`.
 Read-only: nothing is written anywhere. One line per run; exit status 1 on any mismatch
 (or a run with no recorded fingerprint), 0 when all match.
@@ -26,18 +26,22 @@ sys.path.insert(0, os.path.join(ROOT, "python"))
 import numpy as np  # noqa: E402
 
 from drumdem.config import RunConfig  # noqa: E402
-from drumdem.engine import NativeEngine  # noqa: E402
+from drumdem.engine import NativeEngine, grain_order_of  # noqa: E402
 
 
-def recorded(folder: str) -> tuple[dict | None, set[str]]:
-    """(the run's config dict, the set of fingerprints it recorded)."""
+def recorded(folder: str) -> tuple[dict | None, set[str], int]:
+    """(the run's config dict, the set of fingerprints it recorded, the grain memory order
+    it ran in: the checkpoint's, else the last segment's in run.json; 0 where none is
+    recorded, as for every run made before the order was)."""
     prints: set[str] = set()
     cfg = None
+    order = None
     ck = os.path.join(folder, "checkpoint.npz")
     if os.path.exists(ck):
         try:
             with np.load(ck, allow_pickle=False) as z:
                 meta = json.loads(bytes(z["meta"]).decode())
+                order = grain_order_of({k[len("engine_"):]: z[k] for k in z.files if k == "engine_grain_order"})
         except (OSError, KeyError, ValueError, zipfile.BadZipFile) as err:
             print(f"{folder}: cannot read checkpoint ({type(err).__name__}: {err})", file=sys.stderr)
             meta = {}
@@ -54,10 +58,12 @@ def recorded(folder: str) -> tuple[dict | None, set[str]]:
         for seg in run.get("segments") or []:
             if seg.get("fingerprint"):
                 prints.add(seg["fingerprint"])
+        if order is None and run.get("segments"):
+            order = int((run["segments"][-1].get("engine") or {}).get("grain_order", 0))
     if cfg is None and os.path.exists(os.path.join(folder, "config.json")):
         with open(os.path.join(folder, "config.json")) as fh:
             cfg = json.load(fh).get("config")
-    return cfg, prints
+    return cfg, prints, order or 0
 
 
 def main(argv: list[str]) -> int:
@@ -75,12 +81,12 @@ def main(argv: list[str]) -> int:
     bad = 0
     for folder in folders:
         name = os.path.relpath(folder, ROOT) if folder.startswith(ROOT) else folder
-        cfg, prints = recorded(folder)
+        cfg, prints, order = recorded(folder)
         if cfg is None:
             print(f"MISMATCH {name}: no config found")
             bad += 1
             continue
-        now = NativeEngine(RunConfig(cfg), threads=1).fingerprint()
+        now = NativeEngine(RunConfig(cfg), threads=1).fingerprint({"grain_order": [order]})
         if not prints:
             print(f"MISMATCH {name}: now {now}, no fingerprint recorded")
             bad += 1

@@ -24,8 +24,11 @@ difference between two backends:
                                        NotImplementedError where an engine cannot
     .contacts() -> array               touching contacts (native; others NotImplementedError)
     .info() -> dict                    what the engine is (recorded in run.json)
-    .fingerprint() -> str | None       hash of a short fixed computation (native): a resumed
-                                       run continues only on an engine that computes alike
+    .fingerprint(state=None) -> str | None
+                                       hash of a short fixed computation (native), as this
+                                       engine would continue `state` (a checkpoint's engine
+                                       arrays) or start a fresh run: a resumed run continues
+                                       only on an engine that computes alike
     .close()                           release what the engine holds (a process, files);
                                        always present, also as a context manager
 """
@@ -198,7 +201,7 @@ class Engine(abc.ABC):
     @abc.abstractmethod
     def info(self) -> dict: ...
 
-    def fingerprint(self) -> str | None:
+    def fingerprint(self, state: dict | None = None) -> str | None:
         return None
 
     # -- end ---------------------------------------------------------------------------
@@ -211,6 +214,13 @@ class Engine(abc.ABC):
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+def grain_order_of(state: dict) -> int:
+    """The grain memory order a native checkpoint's engine arrays continue in: their
+    `grain_order`, or 0 (cells z-major) for checkpoints written before it was recorded."""
+    a = state.get("grain_order")
+    return 0 if a is None else int(np.asarray(a).ravel()[0])
 
 
 class NativeEngine(Engine):
@@ -338,23 +348,30 @@ class NativeEngine(Engine):
         from . import _drumdem as E
 
         return {"backend": "native", "compiler": E.build_compiler(), "build_isa": E.build_isa(),
-                "kernel_isa": E.kernel_isa(), "threads": self.params.threads}
+                "kernel_isa": E.kernel_isa(), "threads": self.params.threads,
+                "grain_order": self.sim.grain_order}
 
-    def fingerprint(self) -> str:
+    def fingerprint(self, state: dict | None = None) -> str:
         """A hash of what this build computes with these parameters: ~300 grains thrown at
         each other in a small drum of the same walls, law, constants and dt, 0.01 s of
         collisions on one thread. Two engines with the same fingerprint integrate this run
         bit for bit alike (the engine's results do not depend on the thread count), so a
-        resumed long run can check that it continues on the engine that started it."""
+        resumed long run can check that it continues on the engine that started it.
+
+        The grains' memory order sets the order of the force sums, so it is part of what is
+        hashed: a fresh run's (this engine's) or, given a checkpoint's engine arrays
+        `state`, the order that state continues in (order 0 when it records none)."""
         import hashlib
 
         from . import _drumdem as E
 
+        order = self.sim.grain_order if state is None else grain_order_of(state)
         p = self.config.sim_params(threads=1)
         d = self.config.d
         p.radius, p.length = 5 * d, 4 * d
         p.omega = max(self.config["drum"]["omega"], 0.5)
         sim = E.Simulation(p)
+        sim.grain_order = order
         kinds = (np.arange(300) % 2).astype(np.uint8)
         D, Ds = self.config.diameters()
         radii = np.where(kinds == 0, D / 2, Ds / 2)
@@ -363,6 +380,10 @@ class NativeEngine(Engine):
         sim.set_velocities(rng.normal(0.0, 0.3, (n, 3)))
         sim.step(max(2000, round(0.01 / p.dt)))
         h = hashlib.sha256()
+        if order != 0:
+            # this dilute test run seldom sums three forces on a grain, so it hardly feels the
+            # order; name it (order 0 hashes as before the order existed: runs in flight match)
+            h.update(f"grain_order={order};".encode())
         for a in (sim.positions(), sim.velocities(), sim.angular_velocities()):
             h.update(np.ascontiguousarray(a, dtype="<f8").tobytes())
         return h.hexdigest()[:16]

@@ -367,16 +367,18 @@ class DrumRun:
                     raise InputError("--resume", str(self.out),
                                      "the checkpoint was made by a different config (hash "
                                      f"{meta['config_hash']} vs {self.config.hash()})")
+                engine_state = {k[len("engine_"):]: z[k] for k in files if k.startswith("engine_")}
+                for k, a in engine_state.items():
+                    if not np.issubdtype(a.dtype, np.number):
+                        raise refuse(f"engine array '{k}' is not numeric")
+                # what this engine computes continuing this state (the state's grain order)
+                self._fingerprint = engine.fingerprint(engine_state)
                 if meta.get("fingerprint") and self._fingerprint and meta["fingerprint"] != self._fingerprint:
                     raise InputError("--resume", str(self.out),
                                      f"this engine computes differently from the one that started the "
                                      f"run (fingerprint {self._fingerprint} vs {meta['fingerprint']}): "
                                      "resuming would not continue the same trajectory; rebuild the "
                                      "code version in run segments, or start a new run")
-                engine_state = {k[len("engine_"):]: z[k] for k in files if k.startswith("engine_")}
-                for k, a in engine_state.items():
-                    if not np.issubdtype(a.dtype, np.number):
-                        raise refuse(f"engine array '{k}' is not numeric")
                 try:  # every measurement's arrays read (and checked) before anything is restored
                     loaded = [(m, m.read(z)) for m in measurements]
                 except CheckpointFieldError as err:
@@ -494,7 +496,7 @@ class DrumRun:
         prof, flow = self.__dict__.pop("_measures", None) or self._measurements()
         measurements = self._measurement_list(prof, flow)
         self._last_good = None        # (phase, simulated time) of the last checkpoint written
-        self._fingerprint = engine.fingerprint()
+        self._fingerprint = None      # a fresh run's below, a resumed one's from its checkpoint
         self._omega = 0.0
         self._clock = None            # (phase, last tick) while a timed phase runs
         self._last_ckpt = time.monotonic()
@@ -509,6 +511,7 @@ class DrumRun:
                          "result may differ bit-wise from an uninterrupted run (bit for bit needs the same "
                          "thread count); run.json records the threads of every segment")
         else:
+            self._fingerprint = engine.fingerprint()
             state = self._fresh_state()
         # each segment of a run (the first and every resume) records what ran it
         state.setdefault("segments", []).append({

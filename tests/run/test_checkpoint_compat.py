@@ -29,7 +29,6 @@ def test_committed_checkpoint_loads_and_saves_back_the_same_arrays(path, tmp_pat
         pytest.skip(f"{path.parent.name}: the run completed since collection (checkpoint removed)")
     run = DrumRun(cfg, folder, resume=True, progress=False, threads=1, log=lambda m: None)
     engine = make_engine(cfg, 1)
-    run._fingerprint = engine.fingerprint()
     measurements = run._measurement_list(*run._measures)
     meta = run._load_checkpoint(engine, measurements)
     with np.load(folder / CHECKPOINT, allow_pickle=False) as z:
@@ -39,6 +38,10 @@ def test_committed_checkpoint_loads_and_saves_back_the_same_arrays(path, tmp_pat
     for m in measurements:
         m.save(arrays)
     for k, a in arrays.items():
+        if k == "engine_grain_order" and k not in original:
+            # written before the grains' memory order was recorded: restored z-major (0)
+            assert np.array_equal(a, [0.0]), a
+            continue
         assert k in original, k
         b = original[k]
         assert a.shape == b.shape and np.array_equal(np.asarray(a, dtype=b.dtype), b), k

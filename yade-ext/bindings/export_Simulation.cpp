@@ -244,6 +244,10 @@ void export_Simulation(py::module_& m) {
              }, "test hook: the SIMD kernel's per-slot results and per-grain forces and torques against "
                 "ContactLaw.h, bit for bit (counts per pair kind dd/ds/ss and per wall cylinder/z=0/z=L)")
         .def("request_rebuild", &Simulation::requestRebuild)
+        .def_property("grain_order", &Simulation::grainOrder, &Simulation::setGrainOrder,
+                      "the order grains are kept in memory: 0 cells z-major (checkpoints written "
+                      "before the order was recorded), 1 axial index fastest (default); it changes "
+                      "only the summation order, and a checkpoint carries it")
         .def("save_state", [](const Simulation& s) {
                  py::dict o;
                  for (const auto& [k, v] : s.saveState()) o[py::str(k)] = py::array_t<double>(v.size(), v.data());

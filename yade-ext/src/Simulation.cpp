@@ -261,6 +261,18 @@ int Simulation::cellOf(double x, double y, double z) const {
     return (cz * ncy_ + cy) * ncx_ + cx;
 }
 
+std::int32_t Simulation::sortKey(std::int32_t c) const {
+    if (grainOrder_ == 0) return c;
+    const int cx = c % ncx_, cy = (c / ncx_) % ncy_, cz = c / (ncx_ * ncy_);
+    return (cy * ncx_ + cx) * ncz_ + cz;
+}
+
+void Simulation::setGrainOrder(int order) {
+    if (order < 0 || order >= kGrainOrders)
+        throw std::invalid_argument("grain order " + std::to_string(order) + " is not 0 or 1");
+    if (order != grainOrder_) { grainOrder_ = order; rebuildPending_ = true; }
+}
+
 void Simulation::permute(const std::vector<std::size_t>& order) {
     const std::size_t n = order.size();
     auto apply = [&](auto& v) {
@@ -288,7 +300,7 @@ void Simulation::sortByCell() {
     std::vector<std::int32_t> cellOfP(n);
     std::vector<std::size_t> counts(ncell + 1, 0);
     for (std::size_t i = 0; i < n; ++i) {
-        cellOfP[i] = cellOf(x_[i], y_[i], z_[i]);
+        cellOfP[i] = sortKey(cellOf(x_[i], y_[i], z_[i]));
         ++counts[cellOfP[i] + 1];
     }
     std::partial_sum(counts.begin(), counts.end(), counts.begin());
@@ -868,6 +880,7 @@ std::map<std::string, std::vector<double>> Simulation::saveState() const {
     };
     s["xi"] = flat(xi_);
     s["xi_wall"] = flat(xiWall_);
+    s["grain_order"] = {double(grainOrder_)};
     return s;
 }
 
@@ -916,6 +929,14 @@ void Simulation::loadState(const std::map<std::string, std::vector<double>>& s) 
         bad("'scalars' are inconsistent (steps, rebuilds, next id, row capacity)");
     if (get("xi_wall").size() != 3 * kWalls * n) bad("'xi_wall' has the wrong length");
     if (get("xi").size() % 3 != 0) bad("'xi' has the wrong length");
+    // checkpoints written before the order was recorded were all z-major (order 0)
+    int order = 0;
+    if (auto it = s.find("grain_order"); it != s.end()) {
+        if (it->second.size() != 1 || !(it->second[0] >= 0 && it->second[0] < kGrainOrders) ||
+            it->second[0] != std::floor(it->second[0]))
+            bad("'grain_order' is not one of 0 .. " + std::to_string(kGrainOrders - 1));
+        order = int(it->second[0]);
+    }
 
     x_ = get("x"); y_ = get("y"); z_ = get("z");
     vx_ = get("vx"); vy_ = get("vy"); vz_ = get("vz");
@@ -942,6 +963,7 @@ void Simulation::loadState(const std::map<std::string, std::vector<double>>& s) 
     nextId_ = std::int64_t(sc[4]); maxOverlapSeen_ = sc[5]; maxNbr_ = int(sc[6]);
     forcesValid_ = sc[7] != 0.0;
     rebuildPending_ = sc[8] != 0.0;
+    grainOrder_ = order;
     auto unflat = [](const std::vector<double>& o) {
         std::vector<Vec3> v(o.size() / 3);
         for (std::size_t a = 0; a < v.size(); ++a) v[a] = Vec3(o[3 * a], o[3 * a + 1], o[3 * a + 2]);

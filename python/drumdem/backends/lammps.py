@@ -835,7 +835,7 @@ class LammpsEngine(DumpArrays, ExternalEngine):
         self._cache = None
 
     # -- provenance ------------------------------------------------------------------------
-    def fingerprint(self):
+    def fingerprint(self, state=None):
         """None: a LAMMPS run is not checked on resume (Debian's build, fixed)."""
         return None
 

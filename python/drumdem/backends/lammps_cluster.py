@@ -282,7 +282,7 @@ class ReplayEngine(DumpArrays, Engine):
     def restore(self, state):
         raise NotImplementedError("a replayed LAMMPS cluster job has no checkpoint")
 
-    def fingerprint(self):
+    def fingerprint(self, state=None):
         return None
 
     def info(self):

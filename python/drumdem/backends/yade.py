@@ -570,7 +570,7 @@ class YadeEngine(ExternalEngine):
             O.save(os.fspath(path))
 
     # -- provenance ------------------------------------------------------------------------
-    def fingerprint(self):
+    def fingerprint(self, state=None):
         """None: a YADE scene is not checked on resume (YADE's build is Debian's, fixed)."""
         return None
 

@@ -175,6 +175,17 @@ public:
     /// kernel's forces in place, as a force evaluation would.
     KernelLawCheck checkKernelAgainstLaw();
 
+    /// The order grains are kept in memory (re-sorted at every list build). It changes only
+    /// the order of the force sums, so two orders agree to round-off step by step and then
+    /// drift apart as any two round-offs do; a checkpoint carries its order so a resumed
+    /// run continues bit for bit. 0: cells z-major (x fastest; the order of checkpoints
+    /// written before the order was recorded); 1: cells with the axial index fastest (a
+    /// grain's partners in the neighbouring z layer sit a few cells away in memory instead
+    /// of a whole cross-section: the default, ~10 % faster on a 38 000-grain drum).
+    static constexpr int kGrainOrders = 2;
+    void setGrainOrder(int order);
+    int grainOrder() const { return grainOrder_; }
+
     /// Forces the next step to rebuild (and re-sort) first.
     void requestRebuild() { rebuildPending_ = true; }
     /// State changed from outside (positions, velocities): recompute forces before stepping.
@@ -196,6 +207,7 @@ private:
     void setupGrid(const std::vector<double>& xs, const std::vector<double>& ys,
                    const std::vector<double>& zs);
     int cellOf(double x, double y, double z) const;
+    std::int32_t sortKey(std::int32_t cell) const;  // a grid cell's rank in grainOrder_
     double cutoffMax() const;
     void resizeHistory();
     void permute(const std::vector<std::size_t>& order);
@@ -211,6 +223,7 @@ private:
     std::int64_t steps_ = 0, rebuilds_ = 0, nextId_ = 0;
     bool rebuildPending_ = true, forcesValid_ = false;
     double maxOverlapSeen_ = 0.0;
+    int grainOrder_ = 1;
 
     // Half Verlet list in CSR form: row i holds the partners j > i (slots nbrStart_[i] ..
     // nbrStart_[i+1]); inStart_/inSlot_ is its transpose (the slots naming j as partner).
