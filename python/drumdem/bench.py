@@ -255,7 +255,8 @@ def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: 
     eng = NativeEngine(cfg, threads=threads)
     eng.set_dt(dt)
     eng.set_omega(cfg["drum"]["omega"])
-    eng.restore(state)
+    # time the grain order a new run sorts in, whichever order the cached state was made in
+    eng.restore({**state, "grain_order": np.array([float(eng.info()["grain_order"])])})
     eng.set_omega(cfg["drum"]["omega"])
     sec, d0, d1, cpu = time_steps(eng, steps, warmup, cpu=True)
     n = eng.n

@@ -336,7 +336,10 @@ def test_study_runs_skips_complete_and_reports_a_failed_run(tmp_path):
         assert rows[0][col] != "", col
     assert float(rows[0]["Lambda"]) == pytest.approx(s.points[0].config.lam())
     for row in rows[:2]:  # S = s_c / s_e - 1 (docs/physics.md, shape metrics), from the two slopes reported beside it
-        assert float(row["S"]) == pytest.approx(float(row["slope_centre"]) / float(row["slope_edge"]) - 1, rel=1e-9)
+        # (the cells carry 10 significant digits: each slope ±5e-11 of ~0.5, so S to ~2e-10
+        # absolute, however small S is)
+        assert float(row["S"]) == pytest.approx(float(row["slope_centre"]) / float(row["slope_edge"]) - 1,
+                                                rel=1e-9, abs=1e-9)
         # the measured shear constant: Λ_a = Λ/√a with a = γ̇/√(g/d) (docs/physics.md, the Lambda model)
         a = float(row["shear_rate"]) / math.sqrt(9.81 / s.points[0].config.d)
         assert float(row["a_measured"]) == pytest.approx(a, rel=1e-9)
