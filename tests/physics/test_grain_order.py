@@ -12,8 +12,9 @@ from drumdem.config import RunConfig
 from drumdem.engine import NativeEngine
 
 
-def _turning_drum():
-    cfg = RunConfig({"run": {"name": "order", "seed": 3}, "drum": {"R_over_d": 6, "L_over_d": 4, "omega": 2.0},
+def _turning_drum(periodic=False):
+    cfg = RunConfig({"run": {"name": "order", "seed": 3},
+                     "drum": {"R_over_d": 6, "L_over_d": 4, "omega": 2.0, "periodic": periodic},
                      "time": {"stiffness": 0.1}})
     eng = NativeEngine(cfg, 1)
     stages.fill(eng, cfg)
@@ -37,8 +38,14 @@ def _copy(cfg, state, order=None, threads=1):
     return e
 
 
-def test_two_orders_agree_to_round_off(drum):
-    cfg, eng = drum
+@pytest.fixture(scope="module")
+def periodic_drum():
+    return _turning_drum(periodic=True)
+
+
+@pytest.mark.parametrize("which", ["plates", "periodic"])
+def test_two_orders_agree_to_round_off(which, request):
+    cfg, eng = request.getfixturevalue("drum" if which == "plates" else "periodic_drum")
     st = eng.state()
     a, b = _copy(cfg, st, 0), _copy(cfg, st, 1)
     a.step(1)
