@@ -544,3 +544,37 @@ def test_study_on_a_dask_cluster(tmp_path):
     assert not _session_pids({p.pid for p in procs}), "a Dask process is still running"
     still = ports & set(_listening().values())
     assert not still, f"ports still listening: {sorted(still)}"
+
+
+def test_dry_run_tells_how_far_a_run_is_and_how_its_surface_looks_so_far(tmp_path):
+    """run_progress reads a checkpoint's metadata and per-sample series (nothing else): the
+    rotations done, the hours, and block means of the last quarter rotation sampled."""
+    from drumdem.commands.study import run_progress
+    from drumdem.config import RunConfig
+    from drumdem.measurements import SERIES_KEYS
+
+    cfg = RunConfig({"drum": {"omega": 0.5}, "protocol": {"transient_rotations": 1, "window_rotations": 1,
+                                                          "samples_per_rotation": 40}})
+    rng = np.random.default_rng(1)
+    n = 30  # 0.75 rotation: still the transient
+    series = np.zeros((n, len(SERIES_KEYS)))
+    want = {"mean_slope": 0.5, "S": 0.2, "slope_foot": 0.6, "slope_top": 0.4, "omega_bed": 0.45}
+    for k, v in want.items():
+        series[:, SERIES_KEYS.index(k)] = v + 0.01 * rng.standard_normal(n)
+    meta = {"phase": "spin", "chunk": n, "omega": 0.5, "timings": {"fill": 60.0, "rotate": 3600.0}}
+    folder = tmp_path / "run"
+    folder.mkdir()
+    np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), series=series)
+    text = run_progress(folder, cfg)
+    assert "0.75 of 2.00 rotations" in text and "1.02 h of wall time" in text
+    assert "~1.7 h left at its own rate" in text  # 50 samples more at 120 s each
+    look = text.splitlines()[1]
+    assert "0.50-0.75 rotation, transient" in look  # the last quarter rotation: 10 samples
+    last = series[-10:]
+    for label, k in (("mean slope", "mean_slope"), ("S", "S"), ("foot", "slope_foot"), ("top", "slope_top")):
+        assert f"{label} {last[:, SERIES_KEYS.index(k)].mean():.3f} ± " in look, (label, look)
+    assert f"bed {last[:, SERIES_KEYS.index('omega_bed')].mean() / 0.5:.3f} Ω" in look
+    # too few samples for blocks: the first line alone
+    np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps({**meta, "chunk": 5}).encode(), np.uint8),
+             series=series[:5])
+    assert "\n" not in run_progress(folder, cfg)

@@ -100,8 +100,9 @@ def main(args):
 
 
 def run_progress(folder, config) -> str | None:
-    """One line on an interrupted or running point: how far its checkpoint is (rotations of
-    the rotating phase), the wall time it took, and the remaining hours at its own rate."""
+    """Lines on an interrupted or running point: how far its checkpoint is (rotations of the
+    rotating phase), the wall time it took, the remaining hours at its own rate, and how the
+    surface looks over the last quarter rotation sampled (so_far)."""
     import json
 
     import numpy as np
@@ -112,6 +113,7 @@ def run_progress(folder, config) -> str | None:
     try:
         with np.load(ckpt, allow_pickle=False) as z:
             meta = json.loads(bytes(z["meta"]).decode())
+            series = z["series"] if "series" in z.files else None
     except (OSError, ValueError, KeyError) as err:
         return f"checkpoint unreadable ({err})"
     pr = config["protocol"]
@@ -122,6 +124,34 @@ def run_progress(folder, config) -> str | None:
     wall = sum(v for v in (meta.get("timings") or {}).values() if isinstance(v, (int, float)))
     spin = (meta.get("timings") or {}).get("rotate", 0.0)
     left = (total - done) * spin / done / 3600 if done else None
-    return (f"checkpoint: phase {meta.get('phase')}, {rot:.2f} of {total / pr['samples_per_rotation']:.2f} "
+    line = (f"checkpoint: phase {meta.get('phase')}, {rot:.2f} of {total / pr['samples_per_rotation']:.2f} "
             f"rotations, {wall / 3600:.2f} h of wall time so far"
             + (f", ~{left:.1f} h left at its own rate" if left is not None else ""))
+    look = so_far(series, config, meta.get("omega")) if done else None
+    return line + (f"\n         {look}" if look else "")
+
+
+def so_far(series, config, omega) -> str | None:
+    """The surface over the last quarter rotation of a run's per-sample series (the columns of
+    timeseries.csv, SERIES_KEYS), as block means ± their standard error over 4 blocks: a
+    look at a long run while it goes, said to be from the transient when it is. None with
+    fewer than 8 samples."""
+    import math
+
+    from ..measurements import SERIES_KEYS
+    from ..metrics import block_mean
+
+    pr = config["protocol"]
+    per_rot = pr["samples_per_rotation"]
+    if series is None or series.ndim != 2 or series.shape[1] != len(SERIES_KEYS) or len(series) < 8:
+        return None
+    last = series[-max(8, round(per_rot / 4)):]
+    col = {k: last[:, i] for i, k in enumerate(SERIES_KEYS)}
+    m = {k: block_mean(col[k], 4)[:2] for k in ("mean_slope", "S", "slope_foot", "slope_top")}
+    bed = block_mean(col["omega_bed"], 4)[0] / omega if omega else math.nan
+    r0, r1 = len(series) - len(last), len(series)
+    part = "transient" if r1 <= round(pr["transient_rotations"] * per_rot) else "partly measured window"
+    return (f"so far ({r0 / per_rot:.2f}-{r1 / per_rot:.2f} rotation, {part}; ± over 4 blocks): "
+            f"mean slope {m['mean_slope'][0]:.3f} ± {m['mean_slope'][1]:.3f}, S {m['S'][0]:.3f} ± {m['S'][1]:.3f}, "
+            f"foot {m['slope_foot'][0]:.3f} ± {m['slope_foot'][1]:.3f}, top {m['slope_top'][0]:.3f} ± "
+            f"{m['slope_top'][1]:.3f}, bed {bed:.3f} Ω")
