@@ -1,8 +1,9 @@
 #!/usr/bin/python3
 """Check that the current build computes what the runs in flight were started with.
 
-For every run folder given (default: results/paper40/*/ and results/s_vs_froude/*/ of this
-checkout that hold a checkpoint.npz or a run.json), compute the engine fingerprint of its
+For every run folder given (default: every results/*/*/ of this checkout that holds a
+checkpoint.npz — the runs in flight — and the finished runs of results/paper40/ and
+results/s_vs_froude/), compute the engine fingerprint of its
 config (drumdem.engine.NativeEngine.fingerprint), in the grains' memory order the run
 continues in, with the build that `import drumdem` finds, and compare it with every fingerprint the run recorded: the checkpoint's metadata
 (`fingerprint`, and `segments[].fingerprint`) and run.json's `segments[].fingerprint`.
@@ -68,9 +69,10 @@ def recorded(folder: str) -> tuple[dict | None, set[str], int]:
 
 def main(argv: list[str]) -> int:
     folders = argv or sorted(
-        f.rstrip("/") for pat in ("results/paper40/*/", "results/s_vs_froude/*/")
-        for f in glob.glob(os.path.join(ROOT, pat))
-        if os.path.exists(os.path.join(f, "checkpoint.npz")) or os.path.exists(os.path.join(f, "run.json")))
+        {f.rstrip("/") for f in glob.glob(os.path.join(ROOT, "results/*/*/"))
+         if os.path.exists(os.path.join(f, "checkpoint.npz"))}      # every run in flight
+        | {f.rstrip("/") for pat in ("results/paper40/*/", "results/s_vs_froude/*/")
+           for f in glob.glob(os.path.join(ROOT, pat)) if os.path.exists(os.path.join(f, "run.json"))})
     if not folders:
         print("no run folders found", file=sys.stderr)
         return 1
