@@ -3,10 +3,10 @@
 
 For every run folder given (default: every results/*/*/ of this checkout that holds a
 checkpoint.npz — the runs in flight — and the finished runs of results/paper40/ and
-results/s_vs_froude/), compute the engine fingerprint of its
-config (drumdem.engine.NativeEngine.fingerprint), in the grains' memory order the run
-continues in, with the build that `import drumdem` finds, and compare it with every fingerprint the run recorded: the checkpoint's metadata
-(`fingerprint`, and `segments[].fingerprint`) and run.json's `segments[].fingerprint`.
+results/s_vs_froude/), compute the engine fingerprint of its config
+(drumdem.engine.NativeEngine.fingerprint), in the grains' memory order the run continues
+in, with the build that `import drumdem` finds, and compare it with every fingerprint the
+run recorded: the checkpoint's metadata (`fingerprint`, and `segments[].fingerprint`) and run.json's `segments[].fingerprint`.
 Read-only: nothing is written anywhere. One line per run; exit status 1 on any mismatch
 (or a run with no recorded fingerprint), 0 when all match.
 
@@ -42,7 +42,8 @@ def recorded(folder: str) -> tuple[dict | None, set[str], int]:
         try:
             with np.load(ck, allow_pickle=False) as z:
                 meta = json.loads(bytes(z["meta"]).decode())
-                order = grain_order_of({k[len("engine_"):]: z[k] for k in z.files if k == "engine_grain_order"})
+                order = grain_order_of({"grain_order": z["engine_grain_order"]}
+                                       if "engine_grain_order" in z.files else {})
         except (OSError, KeyError, ValueError, zipfile.BadZipFile) as err:
             print(f"{folder}: cannot read checkpoint ({type(err).__name__}: {err})", file=sys.stderr)
             meta = {}
