@@ -426,6 +426,42 @@ def test_kill9_of_the_study_then_resume(tmp_path):
     assert "collapse at" in r.stdout and (out / "fig5_collapse.png").is_file()
 
 
+def test_a_run_held_by_another_process_is_left_to_it_and_the_others_run(tmp_path):
+    # two study processes on one tree share its runs: a point whose folder lock is held (here
+    # by this test, as a second `drumdem study` or a `drumdem run` would hold it) is not
+    # waited for and not run twice; the study runs the others and says who has the held one
+    import fcntl
+
+    path = write_study(tmp_path / "h.toml", {"name": "held", "jobs": 1, "threads": 1,
+                                             "figures": [], "grid": {"run.seed": [1, 2]}})
+    out = tmp_path / "out"
+    s = Study.from_file(path)
+    held, free = (out / p.folder_name for p in s.points)
+    held.mkdir(parents=True)
+    with open(held / ".lock", "a+") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fh.write("pid 4242 on elsewhere\n")
+        fh.flush()
+        assert point_status(held, s.points[0].hash) == "running"
+        r = drumdem("study", str(path), "--out", str(out))
+        assert r.returncode == 1, r.stdout + r.stderr        # not complete: one run is elsewhere
+        assert "point 0: running in another process (pid 4242 on elsewhere); left to it" in r.stdout
+        assert "1 of 2 run(s) not complete" in r.stdout
+        assert "running in another process (pid 4242 on elsewhere)" in r.stdout.split("not complete")[1]
+        assert (free / "run.json").is_file()
+        assert not (held / "run.json").exists() and not (held / "checkpoint.npz").exists()
+        assert [row["status"] for row in summary_rows(out)] == ["running", "done"]
+        # a worker that finds the folder claimed after the study looked is left too
+        from drumdem.study import run_point
+
+        res = run_point(s.points[0].config.to_dict(), str(held), 1)
+        assert res["status"] == "running" and res["holder"] == "pid 4242 on elsewhere"
+    # the holder gone, the same command runs what is left
+    r = drumdem("study", str(path), "--out", str(out))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "1 complete, 1 to run" in r.stdout and (held / "run.json").is_file()
+
+
 # -- Dask ----------------------------------------------------------------------------------
 
 def _free_port():

@@ -4,8 +4,9 @@ runs expanded from a study file, resumable; a summary table and figures comparin
 and the model.
 
 Runs go to DIR/<slug>-<hash> (default DIR: results/<study name>); complete runs are
-skipped, interrupted ones resumed, so the same command continues a killed study. Exit 0 when
-every run is complete, 1 when some failed (listed), 2 for bad input."""
+skipped, interrupted ones resumed, so the same command continues a killed study; a run
+another process holds is left to it, so several processes share a study. Exit 0 when every
+run is complete, 1 when some failed or still run elsewhere (listed), 2 for bad input."""
 from pathlib import Path
 
 
@@ -34,7 +35,7 @@ def register(sub):
 def main(args):
     from ..config import parse_override
     from ..errors import InputError
-    from ..study import Study, point_status, run_study, summarize
+    from ..study import Study, lock_holder, point_status, run_study, summarize
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError("--jobs", args.jobs, "must be >= 1")
@@ -92,8 +93,12 @@ def main(args):
     bad = summary["failed"] + summary["incomplete"]
     if bad:
         print(f"{len(bad)} of {summary['total']} run(s) not complete:")
+        points = {p.index: p for p in study.points}
         for b in bad:
-            print(f"  point {b['point']} {b['folder']}: {b['status']}" + (f": {b['error']}" if b.get("error") else ""))
+            why = (f": {b['error']}" if b.get("error") else
+                   f" in another process ({lock_holder(study.folder(points[b['point']], root))})"
+                   if b["status"] == "running" else "")
+            print(f"  point {b['point']} {b['folder']}: {b['status']}{why}")
         return 1
     print(f"all {summary['total']} run(s) complete")
     return 0

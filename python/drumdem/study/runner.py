@@ -3,7 +3,9 @@ in local worker processes or on a Dask cluster, resumable (docs/commands.md, stu
 
 A folder with run.json is complete and skipped; one with checkpoint.npz is resumed. While a
 run is in progress its process holds an exclusive ``flock`` on ``<folder>/.lock``: a second
-study process started on the same tree waits for it instead of running it twice.
+study process started on the same tree leaves that point to it and runs the others, so
+several processes (on one machine or on hosts sharing the filesystem) share one study's
+points without running any twice; the last one to finish writes the full summary.
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from ..config import RunConfig
 from ..errors import InputError
 from .expansion import CHECKPOINT, RUN_JSON, Study
 
-__all__ = ["run_point", "run_study", "point_status", "LOCK", "RUN_LOG", "STATUS_EVERY"]
+__all__ = ["run_point", "run_study", "point_status", "lock_holder", "LOCK", "RUN_LOG", "STATUS_EVERY"]
 
 LOCK = ".lock"
 RUN_LOG = "study.log"
@@ -37,6 +39,14 @@ def _held_elsewhere(lock_path: Path) -> bool:
             return True
         fcntl.flock(fh, fcntl.LOCK_UN)
     return False
+
+
+def lock_holder(folder) -> str:
+    """Who holds a run folder's lock, as its lock file says ("pid N on host")."""
+    try:
+        return (Path(folder) / LOCK).read_text(encoding="utf-8", errors="replace").strip() or "another process"
+    except OSError:
+        return "another process"
 
 
 def point_status(folder, config_hash=None) -> str:
@@ -63,11 +73,18 @@ def point_status(folder, config_hash=None) -> str:
 
 def run_point(config_dict: dict, folder: str, threads: int | None = None) -> dict:
     """Run (or resume, or skip if complete) one point in ``folder``. Returns a small dict:
-    status 'done' (with seconds, resumed) or 'failed' (with error, traceback). Never
-    raises for a failing run, so one bad point does not stop the others."""
+    status 'done' (with seconds, resumed), 'running' (another process holds the folder: it
+    is left to that process, not waited for, so several study processes share one study's
+    points) or 'failed' (with error, traceback). Never raises for a failing run, so one bad
+    point does not stop the others."""
     t0 = time.time()
     folder = Path(folder)
     host = os.uname().nodename
+    def elsewhere():
+        return {"status": "running", "seconds": time.time() - t0, "host": host, "holder": lock_holder(folder)}
+
+    if _held_elsewhere(folder / LOCK):
+        return elsewhere()
     try:
         from ..protocol import run  # the engine, loaded in the worker only
 
@@ -80,15 +97,16 @@ def run_point(config_dict: dict, folder: str, threads: int | None = None) -> dic
             was = ("done" if (folder / RUN_JSON).exists() else
                    "partial" if (folder / CHECKPOINT).exists() else "todo")
             log(f"start ({was}), threads={threads}")
-            # the run locks its folder (<folder>/.lock); a point another process is running
-            # waits for it, then finds it complete
-            # status lines (drumdem.status) into this point's study.log, as a run's stderr gets them
-            rec = run(cfg, folder, threads=threads, resume=True, progress=False, log=log, wait_for_lock=True,
+            # the run locks its folder (<folder>/.lock); status lines (drumdem.status) go into
+            # this point's study.log, as a run's stderr gets them
+            rec = run(cfg, folder, threads=threads, resume=True, progress=False, log=log,
                       status_every=STATUS_EVERY)
             log(f"complete, {rec['timings'].get('total', float('nan')):.1f} s of run time")
         return {"status": "done", "seconds": time.time() - t0, "host": host,
                 "resumed": rec.get("protocol", {}).get("resumed", 0), "was": was}
     except Exception as err:  # noqa: BLE001 - reported, the study carries on
+        if isinstance(err, InputError) and _held_elsewhere(folder / LOCK):
+            return elsewhere()  # another process claimed the folder between the check and the run
         return {"status": "failed", "seconds": time.time() - t0, "host": host,
                 "error": f"{type(err).__name__}: {err}", "traceback": traceback.format_exc()}
 
@@ -145,6 +163,9 @@ def run_study(study: Study, root, *, jobs=None, threads=None, scheduler=None, lo
         elif study.reused(folder, root):  # another study's run: it is resumed there, not here
             outcomes[p.index] = {"status": st, "skipped": True, "elsewhere": str(folder)}
             log(f"point {p.index}: {st} in {folder} (study.reuse); it is run by its own study, not this one")
+        elif st == "running":  # another study process (or a plain `drumdem run`) has it
+            outcomes[p.index] = {"status": "running", "skipped": True, "holder": lock_holder(folder)}
+            log(f"point {p.index}: running in another process ({outcomes[p.index]['holder']}); left to it")
         elif st == "conflict":
             outcomes[p.index] = {"status": "failed", "error": f"{folder}/run.json was made by another config "
                                  "(hash differs): move it away"}
@@ -167,6 +188,8 @@ def run_study(study: Study, root, *, jobs=None, threads=None, scheduler=None, lo
         if res["status"] == "done":
             extra = f", resumed x{res['resumed']}" if res.get("resumed") else ""
             log(f"[{done_count[0]}/{total}] {folder.name}: done in {res['seconds']:.0f} s{extra}")
+        elif res["status"] == "running":
+            log(f"[{done_count[0]}/{total}] {folder.name}: running in another process ({res['holder']}); left to it")
         else:
             log(f"[{done_count[0]}/{total}] {folder.name}: FAILED: {res['error']}")
 
