@@ -22,7 +22,9 @@ result bit for bit as a run never interrupted (checkpoints do not touch the stat
 """
 from __future__ import annotations
 
+import contextlib
 import fcntl
+import hashlib
 import io
 import json
 import math
@@ -96,14 +98,42 @@ def make_engine(config: RunConfig, threads=None, workdir=None):
 # ----------------------------------------------------------------------------------------
 # provenance
 
-def code_version() -> dict:
-    root = Path(__file__).resolve().parents[2]
+# What a run writes into the tree while it goes (checkpoints, logs): data, not code, so a
+# change there does not make the code version "dirty".
+_DATA_PATHS = ("results", "logs")
+
+
+def code_version(root=None) -> dict:
+    """The source the run was made with: the drumdem version, the commit (`git describe`),
+    and, when tracked code differs from that commit, "-dirty" with the changed files and a
+    hash of their diff (so two dirty trees that ran the same code say so). Changes under
+    results/ and logs/ — the checkpoints of runs in flight — are data and do not count."""
+    root = Path(root) if root is not None else Path(__file__).resolve().parents[2]
     info = {"drumdem": __version__}
+
+    def git(*args):
+        r = subprocess.run(["git", "-C", str(root), *args], capture_output=True, timeout=10)
+        return r.stdout if r.returncode == 0 else None
+
     try:
-        desc = subprocess.run(["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=12"],
-                              capture_output=True, text=True, timeout=10)
-        if desc.returncode == 0:
-            info["git"] = desc.stdout.strip()
+        desc = git("describe", "--always", "--abbrev=12")
+        if desc is None:
+            return info
+        info["git"] = desc.decode().strip()
+        code = ["--", ".", *(f":(exclude){d}" for d in _DATA_PATHS)]
+        files = (git("diff", "HEAD", "--name-only", "-z", *code) or b"").decode(errors="replace").split("\0")
+        new = (git("ls-files", "--others", "--exclude-standard", "-z", *code) or b"").decode(errors="replace").split("\0")
+        files, new = [f for f in files if f], [f for f in new if f]
+        if files or new:
+            h = hashlib.sha256(git("diff", "HEAD", "--binary", *code) or b"")
+            for f in new:  # untracked source files: their names and contents
+                h.update(f.encode() + b"\0")
+                with contextlib.suppress(OSError):
+                    h.update((root / f).read_bytes())
+            listed = files + [f"{f} (untracked)" for f in new]
+            info["git"] += "-dirty"
+            info["modified"] = listed[:20] + ([f"... {len(listed) - 20} more"] if len(listed) > 20 else [])
+            info["diff_sha256"] = h.hexdigest()[:16]
     except (OSError, subprocess.SubprocessError):
         pass
     return info

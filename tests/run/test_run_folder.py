@@ -190,3 +190,37 @@ def test_resume_into_a_finished_run_of_another_config(tmp_path):
     (out / "run.json").write_text(json.dumps({"derived": {"config_hash": "abcdef0123"}}))
     r = drumdem("run", TINY, "--out", str(out), "--resume", "--quiet")
     _refused(r, "another config")
+
+
+def test_code_version_is_dirty_for_code_changes_only(tmp_path):
+    # a run records the commit it ran; "-dirty" (with the changed files and a hash of the
+    # diff) only when code differs from it, not when results/ or logs/ change, as they do
+    # while runs in flight overwrite their checkpoints
+    from drumdem.protocol import code_version
+
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "src.py").write_text("x = 1\n")
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "checkpoint.npz").write_bytes(b"a")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-q", "-m", "one")
+    clean = code_version(tmp_path)
+    assert clean["git"] and not clean["git"].endswith("-dirty") and "modified" not in clean
+    (tmp_path / "results" / "checkpoint.npz").write_bytes(b"b")     # a run's data moved on
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "run.log").write_text("...")
+    assert code_version(tmp_path) == clean
+    (tmp_path / "src.py").write_text("x = 2\n")                      # the code changed
+    dirty = code_version(tmp_path)
+    assert dirty["git"] == clean["git"] + "-dirty" and dirty["modified"] == ["src.py"]
+    assert len(dirty["diff_sha256"]) == 16 and code_version(tmp_path) == dirty   # the same diff, the same hash
+    (tmp_path / "src.py").write_text("x = 3\n")
+    assert code_version(tmp_path)["diff_sha256"] != dirty["diff_sha256"]
+    (tmp_path / "src.py").write_text("x = 1\n")
+    (tmp_path / "new.py").write_text("y = 1\n")                      # a new, untracked source file
+    new = code_version(tmp_path)
+    assert new["git"].endswith("-dirty") and new["modified"] == ["new.py (untracked)"]
+    assert code_version(tmp_path / "nowhere") == {"drumdem": clean["drumdem"]}   # not a checkout
