@@ -355,8 +355,11 @@ class DrumRun:
                 self.log(f"checkpoints disabled: {err}")
                 self._warned_ckpt = True
             return
+        # saved_at / saved_time: when and at which simulated time it was written (how fast the
+        # current segment goes: `study --dry-run`); not run state, dropped on load
         meta = dict(state, config_hash=self.config.hash(), omega=self._omega,
-                    checkpoint_version=CHECKPOINT_VERSION, fingerprint=self._fingerprint)
+                    checkpoint_version=CHECKPOINT_VERSION, fingerprint=self._fingerprint,
+                    saved_at=time.time(), saved_time=engine.time)
         arrays["meta"] = np.frombuffer(json.dumps(meta, default=_jsonable).encode(), dtype=np.uint8)
         for m in measurements:
             m.save(arrays)
@@ -416,6 +419,8 @@ class DrumRun:
                 # Ω first: a parameter change invalidates the engine's cached forces, and the
                 # restored state must keep the checkpoint's own (bit-for-bit continuation)
                 self._omega = float(meta.pop("omega"))
+                meta.pop("saved_at", None)
+                meta.pop("saved_time", None)
                 engine.set_omega(self._omega)
                 engine.restore(engine_state)
             for m, st in loaded:

@@ -604,12 +604,26 @@ def test_dry_run_tells_how_far_a_run_is_and_how_its_surface_looks_so_far(tmp_pat
     text = run_progress(folder, cfg)
     assert "0.75 of 2.00 rotations" in text and "1.02 h of wall time" in text
     assert "~1.7 h left at its own rate" in text  # 50 samples more at 120 s each
+    assert "latest segment" not in text            # a checkpoint without saved_at / saved_time
     look = text.splitlines()[1]
     assert "0.50-0.75 rotation, transient" in look  # the last quarter rotation: 10 samples
     last = series[-10:]
     for label, k in (("mean slope", "mean_slope"), ("S", "S"), ("foot", "slope_foot"), ("top", "slope_top")):
         assert f"{label} {last[:, SERIES_KEYS.index(k)].mean():.3f} ± " in look, (label, look)
     assert f"bed {last[:, SERIES_KEYS.index('omega_bed')].mean() / 0.5:.3f} Ω" in look
+    # the latest segment's own rate, for a machine whose speed changed: resumed at 0.25
+    # rotation (t0 + 0.25 T), written at 0.75 rotation two hours later → 0.25 rotation/h,
+    # 1.25 rotations left → 5 h
+    T = 2 * math.pi / 0.5
+    seg = {"phase": "spin", "started": 1000.0, "simulated_time": 3.0 + 0.25 * T}
+    slow = {**meta, "spin_start": 3.0, "segments": [{"phase": "settle"}, seg],
+            "saved_at": 1000.0 + 7200.0, "saved_time": 3.0 + 0.75 * T}
+    np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps(slow).encode(), np.uint8), series=series)
+    assert "(~5.0 h at its latest segment's 0.250 rotation/h)" in run_progress(folder, cfg)
+    for short in ({"saved_at": 1000.0 + 300.0}, {"segments": [{**seg, "phase": "settle"}]}):
+        np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps({**slow, **short}).encode(), np.uint8),
+                 series=series)
+        assert "latest segment" not in run_progress(folder, cfg)   # < 10 min of it, or not rotating
     # too few samples for blocks: the first line alone
     np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps({**meta, "chunk": 5}).encode(), np.uint8),
              series=series[:5])

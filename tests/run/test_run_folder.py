@@ -91,6 +91,8 @@ def test_checkpoint_holds_no_pickle(interrupted):
             assert z[k].dtype != object, k       # loads without pickle: plain arrays only
         meta = json.loads(bytes(z["meta"]).decode())
     assert meta["checkpoint_version"] == 2 and meta["fingerprint"]
+    # when and at which simulated time it was written (the latest segment's rate)
+    assert abs(meta["saved_at"] - time.time()) < 3600 and meta["saved_time"] >= meta["spin_start"]
 
 
 @pytest.mark.parametrize("how", ["pickled_measure", "object_array"])

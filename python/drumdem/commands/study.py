@@ -129,11 +129,35 @@ def run_progress(folder, config) -> str | None:
     wall = sum(v for v in (meta.get("timings") or {}).values() if isinstance(v, (int, float)))
     spin = (meta.get("timings") or {}).get("rotate", 0.0)
     left = (total - done) * spin / done / 3600 if done else None
+    now = segment_rate(meta, config)
     line = (f"checkpoint: phase {meta.get('phase')}, {rot:.2f} of {total / pr['samples_per_rotation']:.2f} "
             f"rotations, {wall / 3600:.2f} h of wall time so far"
-            + (f", ~{left:.1f} h left at its own rate" if left is not None else ""))
+            + (f", ~{left:.1f} h left at its own rate" if left is not None else "")
+            + (f" (~{(total / pr['samples_per_rotation'] - now[1]) / now[0]:.1f} h at its latest segment's "
+               f"{now[0]:.3f} rotation/h)" if now else ""))
     look = so_far(series, config, meta.get("omega")) if done else None
     return line + (f"\n         {look}" if look else "")
+
+
+def segment_rate(meta, config) -> tuple[float, float] | None:
+    """(rotations per wall hour, rotations done) of the latest segment of a run in its
+    rotating phase, from the segment's start and the checkpoint's write (saved_at,
+    saved_time); None before 10 minutes of it, or for a checkpoint without those fields. The
+    machine's speed can change between segments: this is the rate to plan with."""
+    import math
+
+    segs = meta.get("segments") or []
+    seg = segs[-1] if segs else {}
+    omega, t0 = meta.get("omega"), meta.get("spin_start")
+    at, t = meta.get("saved_at"), meta.get("saved_time")
+    if not (seg.get("phase") in ("spin", "window") and omega and t0 is not None and at and t is not None
+            and seg.get("started") and seg.get("simulated_time") is not None):
+        return None
+    per_rot = 2 * math.pi / abs(omega)
+    rot, rot0, wall = (t - t0) / per_rot, (seg["simulated_time"] - t0) / per_rot, at - seg["started"]
+    if wall < 600 or rot <= rot0:
+        return None
+    return (rot - rot0) / wall * 3600, rot
 
 
 def so_far(series, config, omega) -> str | None:
