@@ -38,6 +38,11 @@ def version_text() -> str:
                      f"for {_drumdem.build_isa()}, kernel {_drumdem.kernel_isa()}")
     except Exception as err:  # noqa: BLE001
         parts.append(f"native module not importable ({type(err).__name__}: {err})")
+    from .hugepages import describe
+
+    pages = describe()
+    parts.append(f"huge pages {'on' if pages['engine_on_hugepages'] else 'off'} "
+                 f"(kernel: {pages['transparent_hugepages']})")
     return ", ".join(parts)
 
 

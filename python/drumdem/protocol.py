@@ -53,6 +53,7 @@ from .measurements import unflatten as _unflatten  # noqa: F401
 from .output import atomic_open
 from .fileio import jsonable as _jsonable
 from .fileio import write_json
+from .hugepages import describe as describe_hugepages
 
 PHASES = ("fill", "settle", "spin", "window", "done")
 CHECKPOINT = "checkpoint.npz"
@@ -156,6 +157,7 @@ def machine_info() -> dict:
         "platform": platform.platform(),
         "python": sys.version.split()[0],
         "numpy": np.__version__,
+        **describe_hugepages(),  # how the engine's memory was mapped (speed only, never a value)
     }
 
 
