@@ -456,10 +456,9 @@ def test_a_run_held_by_another_process_is_left_to_it_and_the_others_run(tmp_path
 
         res = run_point(s.points[0].config.to_dict(), str(held), 1)
         assert res["status"] == "running" and res["holder"] == "pid 4242 on elsewhere"
-    # the holder gone, the same command runs what is left
-    r = drumdem("study", str(path), "--out", str(out))
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "1 complete, 1 to run" in r.stdout and (held / "run.json").is_file()
+    # the holder gone, the point is there to run (the same command then runs it, as any
+    # interrupted point: test_study_runs_skips_complete_and_reports_a_failed_run)
+    assert point_status(held, s.points[0].hash) == "todo"
 
 
 # -- Dask ----------------------------------------------------------------------------------
