@@ -233,7 +233,7 @@ class DrumRun:
     continues from the folder's checkpoint."""
 
     def __init__(self, config: RunConfig, out, *, threads=None, resume=False, progress=True,
-                 log=None, wait_for_lock=False, status_every=None, engine_factory=None,
+                 log=None, status_every=None, engine_factory=None,
                  measurements=None):
         # engine_factory(config, threads, workdir=out) -> engine; default make_engine (the
         # LAMMPS cluster path passes an engine that replays a finished LAMMPS job's dumps)
@@ -241,7 +241,6 @@ class DrumRun:
         # measurements(config) -> [Measurement, ...]: measured beside the default ones
         # (drumdem.measurements; e.g. PlateMobilisation.of), checkpointed and written alike
         self.extra_measurements = measurements
-        self.wait_for_lock = wait_for_lock
         self.status_every = status_every  # wall s between status lines through log (drumdem.status); None: none
         self.config = config
         self.out = Path(out)
@@ -458,13 +457,9 @@ class DrumRun:
         except OSError:
             fh.seek(0)
             who = fh.read().strip() or "another process"
-            if self.wait_for_lock:
-                self.log(f"{out} is in use ({who}): waiting for it")
-                fcntl.flock(fh, fcntl.LOCK_EX)
-            else:
-                fh.close()
-                raise InputError("--out", str(out), f"is in use by a running run ({who}): wait for it "
-                                 "or choose another folder") from None
+            fh.close()
+            raise InputError("--out", str(out), f"is in use by a running run ({who}): wait for it "
+                             "or choose another folder") from None
         fh.seek(0)
         fh.truncate()
         fh.write(f"pid {os.getpid()} on {socket.gethostname()}\n")
