@@ -9,6 +9,7 @@ import glob
 import json
 import math
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -365,8 +366,17 @@ def test_study_runs_skips_complete_and_reports_a_failed_run(tmp_path):
     assert "cost:" in dry.stdout and all(float(ln[6]) >= 0 for ln in listed)   # hours per run
     only = drumdem("study", str(path), "--out", str(out), "--only-summary")
     assert only.returncode == 1 and [(f / "run.json").stat().st_mtime_ns for f in folders[:2]] == mtimes
+    # in a fresh folder every run is left: their rotating phases, priced at --rate
+    priced = drumdem("study", str(path), "--out", str(tmp_path / "fresh"), "--dry-run", "--rate", "1000")
+    assert [ln.split()[1] for ln in priced.stdout.splitlines() if ln.split() and ln.split()[0].isdigit()] == ["todo"] * 3
+    steps = sum(p.config.cost()["particle_steps"] for p in s.points)
+    assert steps > 0 and f"left: {steps / 1e9:.1f} 1e9 particle-steps ({steps / 1000 / 3600:.1f} h at 1e+03/s)" in priced.stdout
+    assert "left:" not in dry.stdout or "left: 0.0" in dry.stdout   # only the omega = 0 run: nothing to rotate
     bad = drumdem("study", str(path), "--jobs", "0")
     assert bad.returncode == 2 and "--jobs" in bad.stderr
+    for rate in ("0", "-3", "inf"):
+        bad = drumdem("study", str(path), "--dry-run", "--rate", rate)
+        assert bad.returncode == 2 and "--rate" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
 
 
 def _group_alive(pgid):
@@ -584,7 +594,7 @@ def test_study_on_a_dask_cluster(tmp_path):
 def test_dry_run_tells_how_far_a_run_is_and_how_its_surface_looks_so_far(tmp_path):
     """run_progress reads a checkpoint's metadata and per-sample series (nothing else): the
     rotations done, the hours, and block means of the last quarter rotation sampled."""
-    from drumdem.commands.study import run_progress
+    from drumdem.commands.study import progress_numbers, run_progress
     from drumdem.config import RunConfig
     from drumdem.measurements import SERIES_KEYS
 
@@ -619,6 +629,11 @@ def test_dry_run_tells_how_far_a_run_is_and_how_its_surface_looks_so_far(tmp_pat
             "saved_at": 1000.0 + 7200.0, "saved_time": 3.0 + 0.75 * T}
     np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps(slow).encode(), np.uint8), series=series)
     assert "(~5.0 h at its latest segment's 0.250 rotation/h)" in run_progress(folder, cfg)
+    # the same in particle-steps per second, for pricing what is left: 0.25 rotation per hour
+    frac, pps = progress_numbers(folder, cfg)
+    assert frac == pytest.approx(0.75 / 2)
+    assert pps == pytest.approx(0.25 / 3600 * cfg.cost()["steps_per_rotation"] * cfg.grain_count())
+    assert progress_numbers(tmp_path, cfg) == (0.0, None)          # no checkpoint
     for short in ({"saved_at": 1000.0 + 300.0}, {"segments": [{**seg, "phase": "settle"}]}):
         np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps({**slow, **short}).encode(), np.uint8),
                  series=series)

@@ -25,6 +25,10 @@ def register(sub):
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key in every run (not a swept key), repeatable")
     p.add_argument("--dry-run", action="store_true", help="list the expanded runs and their state; run nothing")
+    p.add_argument("--rate", type=float, metavar="PSTEPS",
+                   help="with --dry-run: price the runs at this many particle-steps per second "
+                        "(default: 2.5e7, two cores of the reference machine; `./drumdem bench` "
+                        "measures yours)")
     p.add_argument("--only-summary", action="store_true",
                    help="run nothing; rewrite summary and figures from the complete runs")
     p.add_argument("--no-figures", action="store_true",
@@ -33,7 +37,7 @@ def register(sub):
 
 
 def main(args):
-    from ..config import parse_override
+    from ..config import REFERENCE_RATE, parse_override
     from ..errors import InputError
     from ..study import Study, lock_holder, point_status, run_study, summarize
 
@@ -41,6 +45,10 @@ def main(args):
         raise InputError("--jobs", args.jobs, "must be >= 1")
     if args.threads is not None and args.threads < 0:
         raise InputError("--threads", args.threads, "must be >= 0 (0: the engine's choice)")
+    if args.rate is not None and not (args.rate > 0 and args.rate < float("inf")):
+        raise InputError("--rate", args.rate, "must be a positive number of particle-steps per second")
+    if args.rate is not None and not args.dry_run:
+        raise InputError("--rate", args.rate, "prices runs for --dry-run only")
     if args.dry_run and args.only_summary:
         raise InputError("--dry-run", True, "cannot be combined with --only-summary")
     overrides = [parse_override(s) for s in args.overrides]
@@ -62,20 +70,36 @@ def main(args):
         print(f"study {study.name}: {len(study.points)} run(s) -> {root}"
               + (f"\n  {study.description.strip().splitlines()[0]}" if study.description.strip() else ""))
         print(f"  {'#':>3}  {'state':8} {'N':>7} {'Λ':>6} {'Fr':>8} {'1e9 p-steps':>11} {'hours':>7}  folder  [label]")
-        total = 0.0
+        rate = args.rate or REFERENCE_RATE
+        total = left = 0.0
+        measured = []   # (particle-steps/s of a run's latest segment, point index)
         for p in study.points:
             folder = study.folder(p, root)
             st = point_status(folder, p.hash)
             d = p.config.derived()
-            c = p.config.cost()
+            c = p.config.cost(rate)
             total += c["hours"]
             print(f"  {p.index:>3}  {st:8} {d['N']:>7} {d['Lambda']:>6.3f} {d['Fr']:>8.2e} "
                   f"{c['particle_steps'] / 1e9:>11.1f} {c['hours']:>7.2f}  {study.folder_label(folder, root)}  [{p.label}]")
             prog = run_progress(folder, p.config)
             if prog:
                 print(f"         {prog}")
-        print(f"  cost: rotating phase, hours at {c['rate']:.2g} particle-steps/s (two cores); "
-              f"total {total:.1f} h")
+            if st in ("done", "conflict"):
+                continue
+            frac, seg = progress_numbers(folder, p.config)
+            left += (1 - frac) * c["particle_steps"]
+            if seg:
+                measured.append((seg, p.index))
+        print(f"  cost: rotating phase, hours at {rate:.2g} particle-steps/s"
+              + (" (two cores of the reference machine)" if args.rate is None else "")
+              + f"; total {total:.1f} h")
+        if left:
+            line = f"  left: {left / 1e9:.1f} 1e9 particle-steps ({left / rate / 3600:.1f} h at {rate:.2g}/s)"
+            if measured:
+                seg, i = measured[-1]
+                line += (f"; at the in-run rate of #{i}'s latest segment here, {seg:.2g} per run, "
+                         f"~{left / seg / 3600:.0f} h of one run at a time")
+            print(line)
         return 0
 
     def log(msg):
@@ -137,6 +161,31 @@ def run_progress(folder, config) -> str | None:
                f"{now[0]:.3f} rotation/h)" if now else ""))
     look = so_far(series, config, meta.get("omega")) if done else None
     return line + (f"\n         {look}" if look else "")
+
+
+def progress_numbers(folder, config) -> tuple[float, float | None]:
+    """(fraction of the rotating phase done, particle-steps per second of the latest
+    segment or None) of a point's checkpoint; (0, None) without one. For the "left" line of
+    --dry-run: the work still to do, priced at what this machine does now."""
+    import json
+
+    import numpy as np
+
+    ckpt = folder / "checkpoint.npz"
+    if not ckpt.is_file():
+        return 0.0, None
+    try:
+        with np.load(ckpt, allow_pickle=False) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+    except (OSError, ValueError, KeyError):
+        return 0.0, None
+    pr = config["protocol"]
+    rotations = pr["transient_rotations"] + pr["window_rotations"]
+    done = meta.get("chunk", 0) / pr["samples_per_rotation"] if meta.get("phase") in ("spin", "window") else 0.0
+    now = segment_rate(meta, config)
+    steps_per_rot = config.cost()["steps_per_rotation"]
+    seg = now[0] / 3600 * steps_per_rot * config.grain_count() if now and steps_per_rot else None
+    return (min(done / rotations, 1.0) if rotations else 0.0), seg
 
 
 def segment_rate(meta, config) -> tuple[float, float] | None:
