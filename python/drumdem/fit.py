@@ -160,6 +160,20 @@ def profile_arrays(x, y, sigma, x_max):
     return x[keep], y[keep], sig[keep]
 
 
+def data_and_model_s_index(x, y, sigma, model, y0):
+    """(S index of the fitted profile, S index of the fitted model on its own grid), each None
+    where it is undefined (too few points on a side, a centre or edge slope of zero)."""
+    try:
+        s_data = s_index(x, y, sigma)
+    except ValueError:
+        s_data = None
+    try:
+        s_model = model_s_index(model, 0.0, y0)
+    except ValueError:
+        s_model = None
+    return s_data, s_model
+
+
 def least_squares_fit(residuals, p0, lower, upper, n_points, n_params, *, unit_weights, scale_errors="auto"):
     """The least-squares core of every profile fit (:func:`fit_profile`, :func:`joint_fit`):
     trust-region reflective least squares of the weighted residuals within the bounds, χ², dof,
@@ -267,14 +281,7 @@ def fit_profile(x, y, sigma=None, *, lam, a=1.0, mu_w=None, fit_a=False, offset=
     if mu_i is not None:
         fixed["mu_i"] = float(mu_i)
 
-    try:
-        s_data = s_index(x, y, None if sigma is None else sig)
-    except ValueError:
-        s_data = None
-    try:
-        s_model = model_s_index(model, 0.0, y0)
-    except ValueError:
-        s_model = None
+    s_data, s_model = data_and_model_s_index(x, y, None if sigma is None else sig, model, y0)
     return FitResult(names=names, values=values, errors=errors, fixed=fixed, covariance=cov,
                      chi2=chi2, dof=dof, reduced_chi2=red,
                      residual_rms=float(np.sqrt(np.mean(resid**2))), n_points=int(x.size),

@@ -45,8 +45,8 @@ import numpy as np
 from . import _drumdem, physics
 from .errors import InputError
 from .fileio import finite_or_none
-from .fit import FitResult, least_squares_fit, profile_arrays
-from .metrics import model_s_index, s_index, shape_metrics
+from .fit import FitResult, data_and_model_s_index, least_squares_fit, profile_arrays
+from .metrics import model_s_index, shape_metrics
 from .model import SurfaceProfile
 
 __all__ = ["InertialModel", "InertialGroups", "inertial_groups", "groups_for_config",
@@ -391,14 +391,7 @@ def fit_inertial_profile(x, y, sigma=None, *, lam, inertia, a=1.0, omega_ratio=1
         fixed["mu_i"] = float(mu_i)
     if not offset:
         fixed["fill"] = float(fill)
-    try:
-        s_data = s_index(x, y, None if sigma is None else sig)
-    except ValueError:
-        s_data = None
-    try:
-        s_model = model_s_index(model, 0.0, y0)
-    except ValueError:
-        s_model = None
+    s_data, s_model = data_and_model_s_index(x, y, None if sigma is None else sig, model, y0)
     return InertialFitResult(
         names=names, values=values, errors=errors, fixed=fixed, covariance=cov,
         correlation=corr, chi2=chi2, dof=dof, reduced_chi2=red,

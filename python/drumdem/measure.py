@@ -56,12 +56,27 @@ def _frame(positions, radii, velocities=None):
 
 
 class _Computed:
-    """Mixin: results raise AttributeError until a frame was accumulated (freud style)."""
+    """Mixin over a C++ accumulator ``self._acc``: reset, merge, and results that raise
+    AttributeError until a frame was accumulated (freud style)."""
+
+    def reset(self):
+        """Forget every frame accumulated. Returns self."""
+        self._acc.reset()
+        return self
+
+    def merge(self, other):
+        """Add the frames of another measurement of the same geometry. Returns self."""
+        self._acc.merge(other._acc)
+        return self
 
     def _need(self, name):
         if self._acc.frames == 0:
             raise AttributeError(f"{type(self).__name__}.{name} cannot be accessed until a "
                                  f"frame was computed (call compute/accumulate first)")
+
+    def _get(self, name, attr):
+        self._need(name)
+        return getattr(self._acc, attr)
 
 
 class FreeSurfaceProfile(_Computed):
@@ -107,20 +122,7 @@ class FreeSurfaceProfile(_Computed):
         """Add one frame to the running averages. Returns self."""
         return self.compute(positions, radii, reset=False)
 
-    def reset(self):
-        self._acc.reset()
-        return self
-
-    def merge(self, other):
-        """Add the frames of another profile of the same geometry. Returns self."""
-        self._acc.merge(other._acc)
-        return self
-
     # results ---------------------------------------------------------------------------
-    def _get(self, name, attr):
-        self._need(name)
-        return getattr(self._acc, attr)
-
     y = property(lambda self: self._get("y", "slice_mean"),
                  doc="slice profile: mean over frames of the slice-averaged y_top [m]")
     y_std = property(lambda self: self._get("y_std", "slice_std"),
@@ -186,18 +188,6 @@ class FlowField(_Computed):
 
     def accumulate(self, positions, radii, velocities):
         return self.compute(positions, radii, velocities, reset=False)
-
-    def reset(self):
-        self._acc.reset()
-        return self
-
-    def merge(self, other):
-        self._acc.merge(other._acc)
-        return self
-
-    def _get(self, name, attr):
-        self._need(name)
-        return getattr(self._acc, attr)
 
     count = property(lambda self: self._get("count", "count"), doc="grain-samples per cell")
     vx = property(lambda self: self._get("vx", "mean_vx"), doc="mean vx per cell [m/s]")
