@@ -634,6 +634,12 @@ def test_dry_run_tells_how_far_a_run_is_and_how_its_surface_looks_so_far(tmp_pat
     assert frac == pytest.approx(0.75 / 2)
     assert pps == pytest.approx(0.25 / 3600 * cfg.cost()["steps_per_rotation"] * cfg.grain_count())
     assert progress_numbers(tmp_path, cfg) == (0.0, None)          # no checkpoint
+    # one sitting so far (no resumed segment): its own average, 0.75 rotation in an hour
+    np.savez(tmp_path / "checkpoint.npz", meta=np.frombuffer(json.dumps({**meta, "segments": [{"phase": "fill"}]}).encode(),
+                                                               np.uint8))
+    assert progress_numbers(tmp_path, cfg)[1] == pytest.approx(
+        0.75 / 3600 * cfg.cost()["steps_per_rotation"] * cfg.grain_count())
+    (tmp_path / "checkpoint.npz").unlink()
     for short in ({"saved_at": 1000.0 + 300.0}, {"segments": [{**seg, "phase": "settle"}]}):
         np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps({**slow, **short}).encode(), np.uint8),
                  series=series)

@@ -165,8 +165,9 @@ def run_progress(folder, config) -> str | None:
 
 def progress_numbers(folder, config) -> tuple[float, float | None]:
     """(fraction of the rotating phase done, particle-steps per second of the latest
-    segment or None) of a point's checkpoint; (0, None) without one. For the "left" line of
-    --dry-run: the work still to do, priced at what this machine does now."""
+    segment — or of the whole rotating phase while the run has had one sitting — or None)
+    of a point's checkpoint; (0, None) without one. For the "left" line of --dry-run: the
+    work still to do, priced at what this machine does now."""
     import json
 
     import numpy as np
@@ -184,8 +185,16 @@ def progress_numbers(folder, config) -> tuple[float, float | None]:
     done = meta.get("chunk", 0) / pr["samples_per_rotation"] if meta.get("phase") in ("spin", "window") else 0.0
     now = segment_rate(meta, config)
     steps_per_rot = config.cost()["steps_per_rotation"]
-    seg = now[0] / 3600 * steps_per_rot * config.grain_count() if now and steps_per_rot else None
-    return (min(done / rotations, 1.0) if rotations else 0.0), seg
+    per_s = None
+    if now and steps_per_rot:
+        per_s = now[0] / 3600 * steps_per_rot * config.grain_count()
+    elif done and steps_per_rot and len(meta.get("segments") or []) <= 2:
+        # one sitting so far (fill, or fill then a resume before the drum turned): its own
+        # average over the rotating phase is this machine's rate
+        spin = (meta.get("timings") or {}).get("rotate", 0.0)
+        if spin >= 600:
+            per_s = done * steps_per_rot * config.grain_count() / spin
+    return (min(done / rotations, 1.0) if rotations else 0.0), per_s
 
 
 def segment_rate(meta, config) -> tuple[float, float] | None:
