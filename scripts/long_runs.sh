@@ -8,7 +8,7 @@
 #           it joins core 1 on paper40's runs.
 # Once they are complete: one run at a time on both cores (--threads 2, bit-identical to one
 # thread), paper40's runs then Fig. 4b. Measured on the Fig. 4a drum's own state (2 vCPU
-# Xeon host, 4 pairs): one run on two threads does 0.80-0.93 (median ~0.88) of the
+# Xeon host, 4 pairs): one run on two threads does 0.77-0.93 (median ~0.90) of the
 # particle-steps of two one-thread runs side by side; in exchange one checkpoint of 38 000
 # grains changes per sitting instead of two, which halves what each sitting's checkpoint
 # commit adds to the repository's history (~5 MB instead of ~10: the history must stay
