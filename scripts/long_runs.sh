@@ -3,9 +3,10 @@
 # skipped, interrupted ones continue from their checkpoint bit for bit) in the background.
 # While the s = 0.1 re-runs of the scaled studies are not all complete, one run per core:
 #   core 1: the paper's own drums (studies/paper40.toml, one run at a time: Fig. 4a first);
-#   core 2: the re-runs with the slip cap still to finish, one after the other (fig5_fast,
-#           fig4, fig2, fig2_fast at s = 0.1, the stiffness check; fig5 is complete), then
-#           it joins core 1 on paper40's runs.
+#   core 2: the re-runs with the slip cap still to finish, one after the other, the short
+#           studies first (fig5_fast, fig2, fig2_fast at s = 0.1, the stiffness check, then
+#           fig4 with its 19 000- and 38 000-grain drums; fig5 is complete), then it joins
+#           core 1 on paper40's runs.
 # Once they are complete: one run at a time on both cores (--threads 2, bit-identical to one
 # thread), paper40's runs then Fig. 4b. Measured on the Fig. 4a drum's own state (2 vCPU
 # Xeon host, 4 pairs): one run on two threads does 0.77-0.93 (median ~0.90) of the
@@ -25,7 +26,7 @@
 set -eu
 cd "$(dirname "$0")/.."
 mkdir -p logs
-RESCALED="fig5_fast fig4 fig2 fig2_fast stiffness"
+RESCALED="fig5_fast fig2 fig2_fast stiffness fig4"
 # exit 0 when every run of the re-run studies is complete (read-only: nothing is run)
 rescaled_done() {
     PYTHONPATH="$PWD/python" /usr/bin/python3 - $RESCALED <<'PY'
