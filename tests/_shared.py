@@ -1,8 +1,11 @@
 """What several test files share: the repo's paths, the CLI runner, the tiny configs and the
 SimParams set-ups of a few grains. Imported by name (``from _shared import ROOT``): conftest.py
 puts tests/ on sys.path; conftest.py also offers each as a fixture."""
+import json
 import os
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]          # the repository
@@ -51,3 +54,31 @@ def one_line_error(r, *needles):
     for n in needles:
         assert n in lines[0], (n, lines[0])
     return lines[0]
+
+
+def kill_at_checkpoint(proc, out, min_chunk=1, timeout=300.0, poll=0.05):
+    """SIGKILL the run `proc` (a Popen writing the run folder `out`) once its checkpoint is
+    of the rotating phase with at least `min_chunk` samples. Returns that checkpoint's
+    metadata, or None if the run ended first (or `timeout` s passed: then it is killed
+    anyway); waits for `proc`."""
+    import numpy as np
+
+    ckpt = Path(out) / "checkpoint.npz"
+    deadline = time.time() + timeout
+    meta = None
+    while time.time() < deadline and proc.poll() is None:
+        if ckpt.exists():
+            try:
+                with np.load(ckpt) as z:
+                    m = json.loads(bytes(z["meta"]).decode())
+            except Exception:   # being written: the next poll reads the finished file
+                m = {}
+            if m.get("phase") in ("spin", "window") and m.get("chunk", 0) >= min_chunk:
+                os.kill(proc.pid, signal.SIGKILL)
+                meta = m
+                break
+        time.sleep(poll)
+    if proc.poll() is None and meta is None:   # timed out: leave no run behind
+        proc.kill()
+    proc.wait()
+    return meta

@@ -20,7 +20,7 @@ import pytest
 from drumdem.config import G, RunConfig
 from drumdem.errors import InputError
 
-from _shared import DRUMDEM, ROOT, run_cli
+from _shared import DRUMDEM, ROOT, kill_at_checkpoint, run_cli
 
 LMP = shutil.which("lmp")
 pytestmark = pytest.mark.skipif(LMP is None, reason="LAMMPS (lmp) not installed: scripts/setup.sh installs it")
@@ -435,23 +435,8 @@ def test_kill9_and_resume_completes_the_lammps_run(tmp_path, runs):
     cmd = [DRUMDEM, "run", runs["toml"], "--out", str(out), "--quiet", "--log-every", "0",
            "--set", "output.checkpoint_interval=0.3"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ckpt = out / "checkpoint.npz"
-    killed = False
-    deadline = time.time() + 120
-    while time.time() < deadline and proc.poll() is None:
-        if ckpt.exists():
-            try:
-                with np.load(ckpt) as z:
-                    meta = json.loads(bytes(z["meta"]).decode())
-            except Exception:
-                meta = {}
-            if meta.get("phase") in ("spin", "window") and meta.get("chunk", 0) >= 2:
-                os.kill(proc.pid, signal.SIGKILL)
-                killed = True
-                break
-        time.sleep(0.05)
-    proc.wait()
-    assert killed, "the run finished before a rotating-phase checkpoint could be killed"
+    assert kill_at_checkpoint(proc, out, min_chunk=2, timeout=120), \
+        "the run finished before a rotating-phase checkpoint could be killed"
     assert not (out / "run.json").exists()
     r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr

@@ -16,7 +16,7 @@ from drumdem.backends import yade_checks as C
 from drumdem.config import G, RunConfig
 from drumdem.errors import InputError
 
-from _shared import PYTHON as PY, ROOT
+from _shared import PYTHON as PY, ROOT, kill_at_checkpoint
 
 pytestmark = pytest.mark.skipif(not os.path.isdir(Y.YADE_PY), reason="stock YADE not installed")
 
@@ -341,9 +341,6 @@ def test_checkpoint_continues_to_the_last_bit_of_rounding():
 def test_killed_yade_run_resumes_from_its_checkpoint(tmp_path):
     """kill -9 during a YADE run, then --resume: the run completes from the checkpoint
     (statistically the same run; YADE restores to rounding, not bit for bit)."""
-    import signal
-    import time
-
     path = tmp_path / "tiny.toml"
     path.write_text("[run]\nname = \"yade-resume\"\n[drum]\nR_over_d = 6\nL_over_d = 3\nomega = 2.0\n"
                     "[time]\nstiffness = 0.01\ndt_divisor = 25\n[contact]\ntangential = \"spring_slider\"\n"
@@ -353,20 +350,7 @@ def test_killed_yade_run_resumes_from_its_checkpoint(tmp_path):
     cmd = [PY, str(ROOT / "drumdem"), "run", str(path), "--backend", "yade", "--out", str(out),
            "--threads", "1", "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    t0 = time.monotonic()
-    killed = False
-    while proc.poll() is None and time.monotonic() - t0 < 600:
-        ck = out / "checkpoint.npz"
-        if ck.exists():
-            with np.load(ck) as z:
-                phase = json.loads(bytes(z["meta"]).decode())["phase"]
-            if phase in ("spin", "window"):
-                os.kill(proc.pid, signal.SIGKILL)
-                killed = True
-                break
-        time.sleep(0.1)
-    proc.wait()
-    if not killed:
+    if not kill_at_checkpoint(proc, out, timeout=600, poll=0.1):
         pytest.skip("the run finished before it could be killed")
     assert not (out / "run.json").exists()
     res = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=900)

@@ -2,19 +2,15 @@
 key, the value and the rule; a run writes every output; a run killed with SIGKILL and
 resumed gives the same result, bit for bit, as one never interrupted."""
 import json
-import os
-import signal
 import subprocess
-import sys
 import time
 
-import numpy as np
 import pytest
 
 from drumdem.config import RunConfig
 from drumdem.errors import InputError
 
-from _shared import DRUMDEM, TINY_TOML, run_cli
+from _shared import DRUMDEM, TINY_TOML, kill_at_checkpoint, run_cli
 
 TINY = str(TINY_TOML)
 
@@ -121,25 +117,9 @@ def test_resume_after_kill9_is_bit_identical(tmp_path, reference_run):
     cmd = [DRUMDEM, "run", TINY, "--out", str(out), "--threads", "1", "--quiet",
            "--set", "output.checkpoint_interval=0.5"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ckpt = out / "checkpoint.npz"
     # kill once a checkpoint of the rotating phase exists
-    deadline = time.time() + 300
-    killed = False
-    while time.time() < deadline and proc.poll() is None:
-        if ckpt.exists():
-            try:
-                with np.load(ckpt) as z:
-                    meta = json.loads(bytes(z["meta"]).decode())
-            except Exception:
-                meta = {}
-            if meta.get("phase") in ("spin", "window") and meta.get("chunk", 0) >= 3:
-                os.kill(proc.pid, signal.SIGKILL)
-                killed = True
-                killed_meta = meta
-                break
-        time.sleep(0.05)
-    proc.wait()
-    assert killed, "the run finished before a rotating-phase checkpoint could be killed"
+    killed_meta = kill_at_checkpoint(proc, out, min_chunk=3)
+    assert killed_meta, "the run finished before a rotating-phase checkpoint could be killed"
     assert not (out / "run.json").exists()
     r = subprocess.run(cmd + ["--resume"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

@@ -1,7 +1,6 @@
 """A run folder is data, and it is one run's: checkpoints never execute code and are checked
 before use, a folder is locked while a run writes it, and a run never writes over files that
 are not its own (docs/commands.md). Every refusal is one line, exit 2, with nothing changed."""
-import io
 import json
 import os
 import pickle
@@ -16,7 +15,7 @@ from drumdem.config import RunConfig
 from drumdem.errors import InputError
 from drumdem.protocol import DrumRun
 
-from _shared import DRUMDEM, TINY_TOML, run_cli
+from _shared import DRUMDEM, TINY_TOML, kill_at_checkpoint, run_cli
 
 TINY = str(TINY_TOML)
 
@@ -32,20 +31,8 @@ def interrupted(tmp_path_factory):
     cmd = [DRUMDEM, "run", TINY, "--out", str(out), "--quiet", "--threads", "1",
            "--set", "output.checkpoint_interval=0.2"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    ckpt = out / "checkpoint.npz"
-    deadline = time.time() + 200
-    while time.time() < deadline and proc.poll() is None:
-        if ckpt.exists():
-            try:
-                with np.load(ckpt) as z:
-                    if json.loads(bytes(z["meta"]).decode())["phase"] in ("spin", "window"):
-                        break
-            except Exception:
-                pass
-        time.sleep(0.05)
-    proc.kill()
-    proc.wait()
-    assert ckpt.exists() and not (out / "run.json").exists()
+    kill_at_checkpoint(proc, out, timeout=200)
+    assert (out / "checkpoint.npz").exists() and not (out / "run.json").exists()
     return out
 
 
