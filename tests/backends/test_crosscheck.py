@@ -33,7 +33,10 @@ def null_quantile(blocks, bins, q=0.999, trials=20000, seed=0):
     return float(np.quantile((t**2).mean(1), q))
 
 
-def check(res):
+def check_agreement(res, other):
+    """The native engine's and `other`'s block-mean profiles agree bin by bin (mean t²
+    below the null's 99.9 % quantile, |t| < 3 in 80 % of the bins) and in mean slope (within
+    3 σ of the difference); no grain left either drum."""
     c = res["compare"]
     assert c["bins"] >= 10
     limit = null_quantile(c["blocks"], c["bins"])
@@ -41,15 +44,19 @@ def check(res):
            f"{c['fraction_abs_t_below_3']:.0%}, t = {np.round(c['t'], 2).tolist()}")
     assert c["mean_t2"] < limit, msg
     assert c["fraction_abs_t_below_3"] >= 0.8, msg
-    ds = abs(c["slope_native"] - c["slope_yade"])
-    assert ds < 3 * np.hypot(c["slope_native_se"], c["slope_yade_se"]), (c["slope_native"], c["slope_yade"])
+    ds = abs(c["slope_native"] - c[f"slope_{other}"])
+    assert ds < 3 * np.hypot(c["slope_native_se"], c[f"slope_{other}_se"]), (c["slope_native"], c[f"slope_{other}"])
+    for backend in ("native", other):
+        assert res[backend]["diagnostics"]["outside"] == 0
+
+
+def check(res):
+    check_agreement(res, "yade")
     for backend in ("native", "yade"):
-        r = res[backend]
-        assert r["diagnostics"]["outside"] == 0
-        assert r["settle_time"] < 2.0
+        assert res[backend]["settle_time"] < 2.0
     assert res["yade"]["info"]["backend"] == "yade" and not res["yade"]["info"]["law_substituted"]
     assert res["native"]["n"] == res["yade"]["n"]
-    return c
+    return res["compare"]
 
 
 def test_compare_blocks_on_synthetic_profiles():

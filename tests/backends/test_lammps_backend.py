@@ -451,19 +451,9 @@ def test_kill9_and_resume_completes_the_lammps_run(tmp_path, runs):
 # against the native engine (slow)
 
 def _check_crosscheck(res):
-    from test_crosscheck import null_quantile
+    from test_crosscheck import check_agreement
 
-    c = res["compare"]
-    assert c["bins"] >= 10
-    limit = null_quantile(c["blocks"], c["bins"])
-    msg = (f"mean t² {c['mean_t2']:.2f} (null 99.9 %: {limit:.2f}), |t|<3 in "
-           f"{c['fraction_abs_t_below_3']:.0%}, t = {np.round(c['t'], 2).tolist()}")
-    assert c["mean_t2"] < limit, msg
-    assert c["fraction_abs_t_below_3"] >= 0.8, msg
-    ds = abs(c["slope_native"] - c["slope_lammps"])
-    assert ds < 3 * np.hypot(c["slope_native_se"], c["slope_lammps_se"]), (c["slope_native"], c["slope_lammps"])
-    for backend in ("native", "lammps"):
-        assert res[backend]["diagnostics"]["outside"] == 0
+    check_agreement(res, "lammps")
     assert res["native"]["n"] == res["lammps"]["n"]
 
 
