@@ -620,6 +620,12 @@ def test_dry_run_tells_how_far_a_run_is_and_how_its_surface_looks_so_far(tmp_pat
     for label, k in (("mean slope", "mean_slope"), ("S", "S"), ("foot", "slope_foot"), ("top", "slope_top")):
         assert f"{label} {last[:, SERIES_KEYS.index(k)].mean():.3f} ± " in look, (label, look)
     assert f"bed {last[:, SERIES_KEYS.index('omega_bed')].mean() / 0.5:.3f} Ω" in look
+    assert look.endswith("mean slope steady from 0.00 rotation")   # flat from the start
+    # a surface still forming over the first quarter rotation: steady from the next block
+    forming = series.copy()
+    forming[:10, SERIES_KEYS.index("mean_slope")] -= 0.1
+    np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps(meta).encode(), np.uint8), series=forming)
+    assert run_progress(folder, cfg).endswith("mean slope steady from 0.25 rotation")
     # the latest segment's own rate, for a machine whose speed changed: resumed at 0.25
     # rotation (t0 + 0.25 T), written at 0.75 rotation two hours later → 0.25 rotation/h,
     # 1.25 rotations left → 5 h

@@ -225,8 +225,10 @@ def so_far(series, config, omega) -> str | None:
     fewer than 8 samples."""
     import math
 
+    import numpy as np
+
     from ..measurements import SERIES_KEYS
-    from ..metrics import block_mean
+    from ..metrics import block_mean, steady_state
 
     pr = config["protocol"]
     per_rot = pr["samples_per_rotation"]
@@ -238,7 +240,13 @@ def so_far(series, config, omega) -> str | None:
     bed = block_mean(col["omega_bed"], 4)[0] / omega if omega else math.nan
     r0, r1 = len(series) - len(last), len(series)
     part = "transient" if r1 <= round(pr["transient_rotations"] * per_rot) else "partly measured window"
+    # the steady-state test of the finished run (metrics.steady_state, quarter-rotation
+    # blocks), judged against the latest block while the window has not begun
+    rot = (np.arange(len(series)) + 1) / per_rot
+    steady = steady_state(rot, series[:, SERIES_KEYS.index("mean_slope")], pr["transient_rotations"], block=0.25)
+    when = steady.get("steady_from_rotations")
     return (f"so far ({r0 / per_rot:.2f}-{r1 / per_rot:.2f} rotation, {part}; ± over 4 blocks): "
             f"mean slope {m['mean_slope'][0]:.3f} ± {m['mean_slope'][1]:.3f}, S {m['S'][0]:.3f} ± {m['S'][1]:.3f}, "
             f"foot {m['slope_foot'][0]:.3f} ± {m['slope_foot'][1]:.3f}, top {m['slope_top'][0]:.3f} ± "
-            f"{m['slope_top'][1]:.3f}, bed {bed:.3f} Ω")
+            f"{m['slope_top'][1]:.3f}, bed {bed:.3f} Ω"
+            + (f"; mean slope steady from {when:.2f} rotation" if when is not None and r1 >= 2 * per_rot / 4 else ""))
