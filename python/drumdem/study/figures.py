@@ -228,7 +228,7 @@ def draw_collapse(ctx, numbers, plot, tolerance=0.005):
                         mfc="none", lw=0.6, capsize=1, label=f"{r.label} (Λ={r.lam:.3f}{meas})")
         if grp.model is not None:
             ax.plot(xs, grp.model(xs, 0.0, grp.y0, follow_wall=True), "k-", lw=1.3,
-                    label=f"model Λ={grp.lam:.3f}, μ_i={ctx.jf.mu_i:.3f}, μ_w={grp.mu_w:.2f}")
+                    label=f"model Λ={grp.lam:.3f}, {_frictions(ctx.jf.mu_i, grp.mu_w)}")
         if grp.flat is not None:
             ax.plot(*grp.flat, color="0.5", ls=":", lw=1.0, label="best flat surface")
         _reduced_axes(ax)
@@ -238,13 +238,24 @@ def draw_collapse(ctx, numbers, plot, tolerance=0.005):
     return _savefig(fig, ctx.root / "fig5_collapse.png")
 
 
+def _frictions(mu_i, mu_w) -> str:
+    """'μ_i=…, μ_w=…' for a legend, said to be unphysical beside the numbers when either is
+    negative (a fit of Eq. 7 that no positive frictions give)."""
+    bad = any(v is not None and math.isfinite(v) and v < 0 for v in (mu_i, mu_w))
+    return f"μ_i={mu_i:.3f}, μ_w={mu_w:.2f}" + (" (unphysical: μ < 0)" if bad else "")
+
+
 def draw_s_vs_lambda(ctx, numbers, plot, lambda_max=None):
     """S index of each run against its Λ, with the model's S(Λ) of the joint fit."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 4.8), dpi=120)
     for g, mw, s in plot.curves:
+        tag = f" [{g}]" if g else " [μ_w = 0]"
+        if min(ctx.jf.mu_i, mw) < 0:   # a fit no positive frictions give: its S(Λ) is no model
+            ax.plot([], [], " ", label=f"model not drawn, joint fit {_frictions(ctx.jf.mu_i, mw)}{tag}")
+            continue
         ax.plot(plot.grid, s, "-" if g is not None else ":", color="k", lw=1.2,
-                label=f"model μ_i={ctx.jf.mu_i:.3f}, μ_w={mw:.2f}" + (f" [{g}]" if g else " [μ_w = 0]"))
+                label=f"model {_frictions(ctx.jf.mu_i, mw)}{tag}")
     marks = {None: "s"}
     for r in plot.runs:
         si = r.record["results"]["s_index"]
@@ -274,7 +285,7 @@ def draw_eq1(ctx, numbers, plot):
     mw, _ = ctx.jf.single_mu_w if ctx.jf is not None else (None, None)
     if mw is not None:
         ax.plot(qq, ctx.jf.mu_i + mw * qq, "k--", lw=1.0,
-                label=f"profile joint fit: μ_i={ctx.jf.mu_i:.3f}, μ_w={mw:.2f}")
+                label=f"profile joint fit: {_frictions(ctx.jf.mu_i, mw)}")
     ax.set_xlabel("h / L")
     ax.set_ylabel(r"tan $\varphi$")
     ax.set_title(f"{ctx.study.name}: Eq. 1, tan φ = μ_i + μ_w h/L", fontsize=10)
