@@ -219,3 +219,11 @@ def test_reuse_refuses_a_folder_that_is_not_there(tmp_path, monkeypatch):
     with pytest.raises(InputError) as err:
         Study({"study": {"name": "x", "zip": {"drum.omega": [0.4]}, "reuse": "results"}, **TABLES})
     assert "study.reuse" in str(err.value)
+
+
+def test_fit_legends_say_unphysical_beside_a_negative_friction():
+    from drumdem.study.figures import _frictions
+
+    assert _frictions(0.45, 0.3) == "μ_i=0.450, μ_w=0.30"
+    for mu_i, mu_w in ((-0.61, 1.92), (0.4, -0.2)):
+        assert _frictions(mu_i, mu_w).endswith("(unphysical: μ < 0)")
