@@ -636,10 +636,11 @@ def test_dry_run_tells_how_far_a_run_is_and_how_its_surface_looks_so_far(tmp_pat
     np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps(slow).encode(), np.uint8), series=series)
     assert "(~5.0 h at its latest segment's 0.250 rotation/h)" in run_progress(folder, cfg)
     # the same in particle-steps per second, for pricing what is left: 0.25 rotation per hour
-    frac, pps = progress_numbers(folder, cfg)
+    frac, pps, at = progress_numbers(folder, cfg)
+    assert at == 1000.0 + 7200.0
     assert frac == pytest.approx(0.75 / 2)
     assert pps == pytest.approx(0.25 / 3600 * cfg.cost()["steps_per_rotation"] * cfg.grain_count())
-    assert progress_numbers(tmp_path, cfg) == (0.0, None)          # no checkpoint
+    assert progress_numbers(tmp_path, cfg) == (0.0, None, None)    # no checkpoint
     # one sitting so far (no resumed segment): its own average, 0.75 rotation in an hour
     np.savez(tmp_path / "checkpoint.npz", meta=np.frombuffer(json.dumps({**meta, "segments": [{"phase": "fill"}]}).encode(),
                                                                np.uint8))

@@ -7,6 +7,7 @@ Runs go to DIR/<slug>-<hash> (default DIR: results/<study name>); complete runs 
 skipped, interrupted ones resumed, so the same command continues a killed study; a run
 another process holds is left to it, so several processes share a study. Exit 0 when every
 run is complete, 1 when some failed or still run elsewhere (listed), 2 for bad input."""
+import time
 from pathlib import Path
 
 
@@ -72,7 +73,7 @@ def main(args):
         print(f"  {'#':>3}  {'state':8} {'N':>7} {'Λ':>6} {'Fr':>8} {'1e9 p-steps':>11} {'hours':>7}  folder  [label]")
         rate = args.rate or REFERENCE_RATE
         total = left = 0.0
-        measured = []   # (particle-steps/s of a run's latest segment, point index)
+        measured = []   # (when its checkpoint was written, particle-steps/s of its latest segment, point)
         for p in study.points:
             folder = study.folder(p, root)
             st = point_status(folder, p.hash)
@@ -86,18 +87,19 @@ def main(args):
                 print(f"         {prog}")
             if st in ("done", "conflict"):
                 continue
-            frac, seg = progress_numbers(folder, p.config)
+            frac, seg, at = progress_numbers(folder, p.config)
             left += (1 - frac) * c["particle_steps"]
             if seg:
-                measured.append((seg, p.index))
+                measured.append((at or 0.0, seg, p.index))
         print(f"  cost: rotating phase, hours at {rate:.2g} particle-steps/s"
               + (" (two cores of the reference machine)" if args.rate is None else "")
               + f"; total {total:.1f} h")
         if left:
             line = f"  left: {left / 1e9:.1f} 1e9 particle-steps ({left / rate / 3600:.1f} h at {rate:.2g}/s)"
-            if measured:
-                seg, i = measured[-1]
-                line += (f"; at the in-run rate of #{i}'s latest segment here, {seg:.2g} per run, "
+            if measured:   # the most recently written: the machine the study runs on now
+                at, seg, i = max(measured)
+                when = time.strftime(" (written %Y-%m-%d %H:%M)", time.localtime(at)) if at else ""
+                line += (f"; at the in-run rate of #{i}'s latest segment{when}, {seg:.2g} per run, "
                          f"~{left / seg / 3600:.0f} h of one run at a time")
             print(line)
         return 0
@@ -163,23 +165,24 @@ def run_progress(folder, config) -> str | None:
     return line + (f"\n         {look}" if look else "")
 
 
-def progress_numbers(folder, config) -> tuple[float, float | None]:
+def progress_numbers(folder, config) -> tuple[float, float | None, float | None]:
     """(fraction of the rotating phase done, particle-steps per second of the latest
-    segment — or of the whole rotating phase while the run has had one sitting — or None)
-    of a point's checkpoint; (0, None) without one. For the "left" line of --dry-run: the
-    work still to do, priced at what this machine does now."""
+    segment — or of the whole rotating phase while the run has had one sitting — or None,
+    the checkpoint's write time `saved_at` or None) of a point's checkpoint; (0, None, None)
+    without one. For the "left" line of --dry-run: the work still to do, priced at what the
+    machine did most recently."""
     import json
 
     import numpy as np
 
     ckpt = folder / "checkpoint.npz"
     if not ckpt.is_file():
-        return 0.0, None
+        return 0.0, None, None
     try:
         with np.load(ckpt, allow_pickle=False) as z:
             meta = json.loads(bytes(z["meta"]).decode())
     except (OSError, ValueError, KeyError):
-        return 0.0, None
+        return 0.0, None, None
     pr = config["protocol"]
     rotations = pr["transient_rotations"] + pr["window_rotations"]
     done = meta.get("chunk", 0) / pr["samples_per_rotation"] if meta.get("phase") in ("spin", "window") else 0.0
@@ -194,7 +197,7 @@ def progress_numbers(folder, config) -> tuple[float, float | None]:
         spin = (meta.get("timings") or {}).get("rotate", 0.0)
         if spin >= 600:
             per_s = done * steps_per_rot * config.grain_count() / spin
-    return (min(done / rotations, 1.0) if rotations else 0.0), per_s
+    return (min(done / rotations, 1.0) if rotations else 0.0), per_s, meta.get("saved_at")
 
 
 def segment_rate(meta, config) -> tuple[float, float] | None:
