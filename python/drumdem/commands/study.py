@@ -82,12 +82,13 @@ def main(args):
             total += c["hours"]
             print(f"  {p.index:>3}  {st:8} {d['N']:>7} {d['Lambda']:>6.3f} {d['Fr']:>8.2e} "
                   f"{c['particle_steps'] / 1e9:>11.1f} {c['hours']:>7.2f}  {study.folder_label(folder, root)}  [{p.label}]")
-            prog = run_progress(folder, p.config)
+            loaded = read_checkpoint(folder)
+            prog = run_progress(folder, p.config, loaded)
             if prog:
                 print(f"         {prog}")
             if st in ("done", "conflict"):
                 continue
-            frac, seg, at = progress_numbers(folder, p.config)
+            frac, seg, at = progress_numbers(folder, p.config, loaded)
             left += (1 - frac) * c["particle_steps"]
             if seg:
                 measured.append((at or 0.0, seg, p.index))
@@ -130,10 +131,10 @@ def main(args):
     return 0
 
 
-def run_progress(folder, config) -> str | None:
-    """Lines on an interrupted or running point: how far its checkpoint is (rotations of the
-    rotating phase), the wall time it took, the remaining hours at its own rate, and how the
-    surface looks over the last quarter rotation sampled (so_far)."""
+def read_checkpoint(folder):
+    """(meta, per-sample series or None) of a point's checkpoint.npz, read once for all the
+    --dry-run lines; None without one, the error's text when it cannot be read (data only:
+    no pickles)."""
     import json
 
     import numpy as np
@@ -143,10 +144,22 @@ def run_progress(folder, config) -> str | None:
         return None
     try:
         with np.load(ckpt, allow_pickle=False) as z:
-            meta = json.loads(bytes(z["meta"]).decode())
-            series = z["series"] if "series" in z.files else None
+            return json.loads(bytes(z["meta"]).decode()), (z["series"] if "series" in z.files else None)
     except (OSError, ValueError, KeyError) as err:
-        return f"checkpoint unreadable ({err})"
+        return str(err)
+
+
+def run_progress(folder, config, loaded=None) -> str | None:
+    """Lines on an interrupted or running point: how far its checkpoint is (rotations of the
+    rotating phase), the wall time it took, the remaining hours at its own rate, and how the
+    surface looks over the last quarter rotation sampled (so_far). ``loaded``: what
+    read_checkpoint gave, when the caller read it already."""
+    loaded = read_checkpoint(folder) if loaded is None else loaded
+    if loaded is None:
+        return None
+    if isinstance(loaded, str):
+        return f"checkpoint unreadable ({loaded})"
+    meta, series = loaded
     pr = config["protocol"]
     total = round(pr["transient_rotations"] * pr["samples_per_rotation"]) + \
         max(1, round(pr["window_rotations"] * pr["samples_per_rotation"]))
@@ -165,24 +178,16 @@ def run_progress(folder, config) -> str | None:
     return line + (f"\n         {look}" if look else "")
 
 
-def progress_numbers(folder, config) -> tuple[float, float | None, float | None]:
+def progress_numbers(folder, config, loaded=None) -> tuple[float, float | None, float | None]:
     """(fraction of the rotating phase done, particle-steps per second of the latest
     segment — or of the whole rotating phase while the run has had one sitting — or None,
     the checkpoint's write time `saved_at` or None) of a point's checkpoint; (0, None, None)
     without one. For the "left" line of --dry-run: the work still to do, priced at what the
     machine did most recently."""
-    import json
-
-    import numpy as np
-
-    ckpt = folder / "checkpoint.npz"
-    if not ckpt.is_file():
+    loaded = read_checkpoint(folder) if loaded is None else loaded
+    if loaded is None or isinstance(loaded, str):
         return 0.0, None, None
-    try:
-        with np.load(ckpt, allow_pickle=False) as z:
-            meta = json.loads(bytes(z["meta"]).decode())
-    except (OSError, ValueError, KeyError):
-        return 0.0, None, None
+    meta = loaded[0]
     pr = config["protocol"]
     rotations = pr["transient_rotations"] + pr["window_rotations"]
     done = meta.get("chunk", 0) / pr["samples_per_rotation"] if meta.get("phase") in ("spin", "window") else 0.0
