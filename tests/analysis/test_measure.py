@@ -476,3 +476,13 @@ def test_atomic_write_leaves_nothing_on_error(tmp_path):
         f.write("a,b\n")
         assert not (tmp_path / "late.csv").exists()
     assert (tmp_path / "late.csv").read_text() == "a,b\n"
+
+
+def test_summary_flags_an_old_run_record_of_a_negative_eq1_fit():
+    # a run.json written before the flag existed carries the numbers only
+    from drumdem.study.summary import _eq1_record
+    old = {"mu_i": 1.1, "mu_w": -0.37, "mu_i_error": 0.1, "mu_w_error": 0.08, "n": 31, "rms_residual": 0.2}
+    assert _eq1_record(old)["unphysical"].startswith("unphysical (mu_w = -0.37 < 0)")
+    good = {**old, "mu_w": 0.37}
+    assert "unphysical" not in _eq1_record(good)
+    assert _eq1_record(None) is None and _eq1_record({"error": "x"}) == {"error": "x"}

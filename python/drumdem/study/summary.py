@@ -21,7 +21,7 @@ from ..config import G
 from ..fileio import atomic_open, fmt_csv as _fmt_csv, get_path as _get, jsonable, number_or_none as _num
 from ..fileio import read_csv_columns as _read_csv_columns
 from ..fit import beyond_plates, fit_profile, joint_fit, read_profile_csv
-from ..measure import eq1_pairs, fit_eq1
+from ..measure import Eq1Fit, eq1_pairs, fit_eq1
 from ..model import LambdaModel, predicted_s_index
 from .expansion import RUN_JSON, Study, StudyPoint, _format_value
 from .figures import DRAWERS
@@ -328,6 +328,18 @@ def s_vs_lambda_numbers(ctx, lambda_max=None):
     return {"model_curves": curves}, SimpleNamespace(runs=runs, grid=grid, curves=plot)
 
 
+def _eq1_record(fit):
+    """A run's recorded Eq. 1 fit with its unphysical flag derived from its numbers, so a
+    run.json written before the flag existed is flagged in the summary too."""
+    if not isinstance(fit, dict) or "unphysical" in fit:
+        return fit
+    keys = ("mu_i", "mu_w", "mu_i_error", "mu_w_error", "n", "rms_residual")
+    if any(_num(fit.get(k)) is None for k in keys):
+        return fit
+    flag = Eq1Fit(**{k: fit[k] for k in keys}).unphysical
+    return {**fit, "unphysical": flag} if flag else fit
+
+
 def eq1_numbers(ctx):
     """Eq. 1 on the measured flow: tan φ against h/L from every run's flow_layer.csv (the
     pairs :func:`drumdem.measure.eq1_pairs` keeps) and the pooled straight-line fit
@@ -342,7 +354,7 @@ def eq1_numbers(ctx):
         pts.append((r, t, q))
         pooled_t.append(t)
         pooled_q.append(q)
-        per_run.append({"point": r.point.index, "n": int(t.size), "fit": _get(r.record, "results", "eq1")})
+        per_run.append({"point": r.point.index, "n": int(t.size), "fit": _eq1_record(_get(r.record, "results", "eq1"))})
     if not pooled_t:
         return {"skipped": "no run with measured (tan φ, h/L) pairs"}, None
     t, q = np.concatenate(pooled_t), np.concatenate(pooled_q)
