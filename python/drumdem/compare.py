@@ -22,10 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .fileio import get_path, number_or_none
 from .measure import bed_rotation_rate_field
 from .metrics import COLLAPSE_X_MAX, _common_grid, _on_grid, shape_metrics
 
-__all__ = ["RunSummary", "run_summary", "group_difference", "REPRODUCES_RATIO"]
+__all__ = ["RunSummary", "run_summary", "group_difference", "REPRODUCES_RATIO", "FinishedRun",
+           "load_finished_run", "config_differences", "compare_runs"]
 
 REPRODUCES_RATIO = 1.5   # cross/within below this: the setting moves the surface no more than a fill
 SCALARS = ("S", "mean_slope", "slope_foot", "slope_top", "asymmetry", "a3", "omega_bed_over_omega",
@@ -68,6 +70,12 @@ def _rms(a: RunSummary, b: RunSummary, grid):
     return float(np.sqrt(np.mean(d ** 2))) if d.size else math.nan
 
 
+def _finite_mean(v):
+    """Mean of the finite values, NaN (quietly) when there is none."""
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else math.nan
+
+
 def group_difference(ref: list[RunSummary], other: list[RunSummary], *, x_max=COLLAPSE_X_MAX,
                      n_grid=161) -> dict:
     """Profile and scalar differences of group ``other`` against group ``ref`` (module doc)."""
@@ -84,8 +92,106 @@ def group_difference(ref: list[RunSummary], other: list[RunSummary], *, x_max=CO
         b = np.array([r.scalars.get(k, math.nan) for r in other], float)
         sd = [np.std(g, ddof=1) for g in (a, b) if np.isfinite(g).sum() >= 2]
         pooled = float(np.sqrt(np.mean(np.square(sd)))) if sd else math.nan
-        diff = float(np.nanmean(b) - np.nanmean(a))
-        out["scalars"][k] = {"ref_mean": float(np.nanmean(a)), "other_mean": float(np.nanmean(b)),
+        ma, mb = _finite_mean(a), _finite_mean(b)
+        diff = mb - ma
+        out["scalars"][k] = {"ref_mean": ma, "other_mean": mb,
                              "difference": diff, "seed_sd": pooled,
                              "difference_over_sd": diff / pooled if pooled > 0 else math.nan}
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# Finished run folders against each other (``./drumdem compare``).
+
+RECORDED_SHAPE = ("S", "mean_slope", "slope_foot", "slope_top", "asymmetry", "a3")  # run.json results.shape
+NOT_A_SETTING = ("run.name",)   # differs between any two runs; says nothing of what made them
+
+
+@dataclass
+class FinishedRun:
+    """A finished run folder: its record (run.json), its summary and the block errors of
+    its shape numbers (run.json ``results.shape[k].error``, NaN where the record has none)."""
+
+    folder: Path
+    record: dict
+    summary: RunSummary
+    errors: dict
+
+
+def _finite(v):
+    v = number_or_none(v)
+    return math.nan if v is None else v
+
+
+def load_finished_run(folder) -> FinishedRun:
+    """Read a finished run folder (run.json and profile.csv). Raises InputError naming the
+    folder for anything else (no folder, an unfinished run, a record that is not JSON)."""
+    import json
+
+    from .errors import InputError
+    from .profile_csv import read_profile_csv
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError("run", str(folder), "not a folder")
+    rec_path = folder / "run.json"
+    if not rec_path.is_file():
+        why = ("an unfinished run (checkpoint.npz, no run.json): compare finished runs"
+               if (folder / "checkpoint.npz").is_file() else "no run.json: not a finished run folder")
+        raise InputError("run", str(folder), why)
+    try:
+        record = json.loads(rec_path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as err:
+        raise InputError("run", str(rec_path), f"not a JSON record ({err})") from None
+    if not isinstance(record, dict):
+        raise InputError("run", str(rec_path), "not a JSON object")
+    profile = read_profile_csv(folder / "profile.csv")
+    summary = run_summary(folder.name, folder, record, profile)
+    shape = get_path(record, "results", "shape") or {}
+    errors = {}
+    for k in RECORDED_SHAPE:
+        errors[k] = _finite(get_path(shape, k, "error"))
+    errors["omega_bed_over_omega"] = _finite(get_path(record, "results", "bed_rotation", "over_omega_error"))
+    errors["max_overlap_over_d"] = math.nan
+    return FinishedRun(folder, record, summary, errors)
+
+
+def _flat_config(cfg, prefix=""):
+    out = {}
+    for k, v in (cfg or {}).items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict) and v:
+            out.update(_flat_config(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def config_differences(runs: list[FinishedRun]) -> dict:
+    """The resolved-config keys (dotted) whose values are not the same in every run, with
+    each run's value (None where a run's config lacks the key); ``run.name`` left out."""
+    flats = [_flat_config(r.record.get("config")) for r in runs]
+    keys = sorted(set().union(*flats))
+    return {k: [f.get(k) for f in flats] for k in keys
+            if k not in NOT_A_SETTING and any(f.get(k) != flats[0].get(k) for f in flats)}
+
+
+def compare_runs(ref: list[FinishedRun], other: list[FinishedRun], *, x_max=COLLAPSE_X_MAX) -> dict:
+    """Group ``other`` against group ``ref``: :func:`group_difference` (profile RMS, the
+    seed-to-seed yardstick when a group has two runs or more, scalar differences against the
+    seed scatter), plus what differs in the configs and, for every scalar, the difference
+    against the runs' own block errors (the error of each group mean: sqrt(Σ e²)/n), the
+    yardstick left when each group is one run."""
+    res = group_difference([r.summary for r in ref], [r.summary for r in other], x_max=x_max)
+    res["x_max"] = x_max
+    res["config_differences"] = config_differences(ref + other)
+    res["runs"] = [{"group": g, "folder": str(r.folder), "scalars": r.summary.scalars, "errors": r.errors}
+                   for g, grp in (("ref", ref), ("other", other)) for r in grp]
+    for k, s in res["scalars"].items():
+        def mean_error(group):
+            e = np.array([r.errors.get(k, math.nan) for r in group], float)
+            return float(np.sqrt(np.sum(e ** 2)) / e.size) if np.all(np.isfinite(e)) else math.nan
+        be = math.hypot(mean_error(ref), mean_error(other))
+        s["block_error"] = be
+        s["difference_over_block_error"] = s["difference"] / be if be > 0 else math.nan
+    return res
