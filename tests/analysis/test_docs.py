@@ -268,6 +268,13 @@ def test_readme_cites_no_spec():
     assert "## Documentation" in text
 
 
+def test_results_readmes_cite_no_external_document():
+    for path in sorted((ROOT / "results").rglob("README.md")):
+        text = path.read_text(encoding="utf-8")
+        for bad in (r"\bSPEC\b", "§", r"\b[Ii]ssue \d", r"shared/"):
+            assert not re.search(bad, text), f"{path.relative_to(ROOT)} cites a document users do not have ({bad})"
+
+
 def _slug(heading):
     """The anchor GitHub gives a heading."""
     h = re.sub(r"[^\w\- ]", "", heading.strip().lower().replace("`", ""))
