@@ -594,7 +594,7 @@ def test_study_on_a_dask_cluster(tmp_path):
 def test_dry_run_tells_how_far_a_run_is_and_how_its_surface_looks_so_far(tmp_path):
     """run_progress reads a checkpoint's metadata and per-sample series (nothing else): the
     rotations done, the hours, and block means of the last quarter rotation sampled."""
-    from drumdem.commands.study import progress_numbers, run_progress
+    from drumdem.progress import progress_numbers, run_progress
     from drumdem.config import RunConfig
     from drumdem.measurements import SERIES_KEYS
 

@@ -10,7 +10,7 @@ import pytest
 from drumdem.config import RunConfig
 from drumdem.errors import InputError
 
-from _shared import DRUMDEM, TINY_TOML, kill_at_checkpoint, run_cli
+from _shared import DRUMDEM, TINY_TOML, kill_at_checkpoint, one_line_error, run_cli
 
 TINY = str(TINY_TOML)
 
@@ -152,3 +152,36 @@ def test_resume_refuses_other_config(tmp_path):
     r = drumdem("run", TINY, "--out", str(out), "--resume", "--set", "drum.omega=0.5")
     assert r.returncode == 2 and "different config" in r.stderr
     assert (out / "checkpoint.npz").exists()  # nothing lost
+
+
+def test_dry_run_checks_prices_and_reads_the_folder_without_running(tmp_path):
+    """./drumdem run --dry-run: the derived numbers and cost of the resolved config, the
+    state of its folder (a checkpoint's progress when it is this config's), nothing run."""
+    import numpy as np
+
+    out = tmp_path / "tiny"
+    r = run_cli("run", TINY_TOML, "--out", out, "--dry-run", "--rate", "1e6")
+    assert r.returncode == 0, r.stderr
+    assert "config hash" in r.stdout and "tangential bound cap" in r.stdout and "e_n per pair: dd " in r.stdout
+    assert "at 1e+06/s" in r.stdout and f"folder {out}: new" in r.stdout
+    assert not out.exists()                                      # nothing made, nothing run
+    # an interrupted run of this config: how far it is
+    from drumdem.config import load_toml
+    cfg = RunConfig(load_toml(TINY_TOML), [])
+    out.mkdir()
+    meta = {"phase": "spin", "chunk": 18, "omega": 1.0, "config_hash": cfg.hash(),
+            "timings": {"fill": 5.0, "rotate": 90.0}}
+    np.savez(out / "checkpoint.npz", meta=np.frombuffer(json.dumps(meta).encode(), np.uint8))
+    r = run_cli("run", TINY_TOML, "--out", out, "--dry-run")
+    assert r.returncode == 0, r.stderr
+    assert "interrupted: `--resume` continues it" in r.stdout
+    assert "checkpoint: phase spin, 0.30 of 0.60 rotations" in r.stdout   # 18 of 36 samples
+    assert "left: " in r.stdout
+    # a checkpoint of another config in that folder: said so, not read as this run's
+    r = run_cli("run", TINY_TOML, "--out", out, "--dry-run", "--set", "drum.omega=0.5")
+    assert r.returncode == 0 and "holds the checkpoint of another config" in r.stdout
+    assert "checkpoint: phase" not in r.stdout
+    # --rate belongs to --dry-run, and is a positive rate
+    one_line_error(run_cli("run", TINY_TOML, "--out", out, "--rate", "1e6"), "--rate", "--dry-run only")
+    one_line_error(run_cli("run", TINY_TOML, "--dry-run", "--rate", "0"), "--rate", "positive")
+    one_line_error(run_cli("run", TINY_TOML, "--dry-run", "--set", "time.stiffness=-1"), "time.stiffness")

@@ -10,6 +10,8 @@ run is complete, 1 when some failed or still run elsewhere (listed), 2 for bad i
 import time
 from pathlib import Path
 
+from .pricing import add_rate_option, check_rate
+
 
 def register(sub):
     p = sub.add_parser("study", help="a series of runs from a study file, with summary and figures",
@@ -26,10 +28,7 @@ def register(sub):
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key in every run (not a swept key), repeatable")
     p.add_argument("--dry-run", action="store_true", help="list the expanded runs and their state; run nothing")
-    p.add_argument("--rate", type=float, metavar="PSTEPS",
-                   help="with --dry-run: price the runs at this many particle-steps per second "
-                        "(default: 2.5e7, two cores of the reference machine; `./drumdem bench` "
-                        "measures yours)")
+    add_rate_option(p, "the runs")
     p.add_argument("--only-summary", action="store_true",
                    help="run nothing; rewrite summary and figures from the complete runs")
     p.add_argument("--no-figures", action="store_true",
@@ -40,16 +39,14 @@ def register(sub):
 def main(args):
     from ..config import REFERENCE_RATE, parse_override
     from ..errors import InputError
+    from ..progress import progress_numbers, read_checkpoint, run_progress
     from ..study import Study, lock_holder, point_status, run_study, summarize
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError("--jobs", args.jobs, "must be >= 1")
     if args.threads is not None and args.threads < 0:
         raise InputError("--threads", args.threads, "must be >= 0 (0: the engine's choice)")
-    if args.rate is not None and not (args.rate > 0 and args.rate < float("inf")):
-        raise InputError("--rate", args.rate, "must be a positive number of particle-steps per second")
-    if args.rate is not None and not args.dry_run:
-        raise InputError("--rate", args.rate, "prices runs for --dry-run only")
+    check_rate(args, "the runs")
     if args.dry_run and args.only_summary:
         raise InputError("--dry-run", True, "cannot be combined with --only-summary")
     overrides = [parse_override(s) for s in args.overrides]
@@ -129,132 +126,3 @@ def main(args):
         return 1
     print(f"all {summary['total']} run(s) complete")
     return 0
-
-
-def read_checkpoint(folder):
-    """(meta, per-sample series or None) of a point's checkpoint.npz, read once for all the
-    --dry-run lines; None without one, the error's text when it cannot be read (data only:
-    no pickles)."""
-    import json
-
-    import numpy as np
-
-    ckpt = folder / "checkpoint.npz"
-    if not ckpt.is_file():
-        return None
-    try:
-        with np.load(ckpt, allow_pickle=False) as z:
-            return json.loads(bytes(z["meta"]).decode()), (z["series"] if "series" in z.files else None)
-    except (OSError, ValueError, KeyError) as err:
-        return str(err)
-
-
-def run_progress(folder, config, loaded=None) -> str | None:
-    """Lines on an interrupted or running point: how far its checkpoint is (rotations of the
-    rotating phase), the wall time it took, the remaining hours at its own rate, and how the
-    surface looks over the last quarter rotation sampled (so_far). ``loaded``: what
-    read_checkpoint gave, when the caller read it already."""
-    loaded = read_checkpoint(folder) if loaded is None else loaded
-    if loaded is None:
-        return None
-    if isinstance(loaded, str):
-        return f"checkpoint unreadable ({loaded})"
-    meta, series = loaded
-    pr = config["protocol"]
-    total = round(pr["transient_rotations"] * pr["samples_per_rotation"]) + \
-        max(1, round(pr["window_rotations"] * pr["samples_per_rotation"]))
-    done = meta.get("chunk", 0) if meta.get("phase") in ("spin", "window") else 0
-    rot = done / pr["samples_per_rotation"]
-    wall = sum(v for v in (meta.get("timings") or {}).values() if isinstance(v, (int, float)))
-    spin = (meta.get("timings") or {}).get("rotate", 0.0)
-    left = (total - done) * spin / done / 3600 if done else None
-    now = segment_rate(meta, config)
-    line = (f"checkpoint: phase {meta.get('phase')}, {rot:.2f} of {total / pr['samples_per_rotation']:.2f} "
-            f"rotations, {wall / 3600:.2f} h of wall time so far"
-            + (f", ~{left:.1f} h left at its own rate" if left is not None else "")
-            + (f" (~{(total / pr['samples_per_rotation'] - now[1]) / now[0]:.1f} h at its latest segment's "
-               f"{now[0]:.3f} rotation/h)" if now else ""))
-    look = so_far(series, config, meta.get("omega")) if done else None
-    return line + (f"\n         {look}" if look else "")
-
-
-def progress_numbers(folder, config, loaded=None) -> tuple[float, float | None, float | None]:
-    """(fraction of the rotating phase done, particle-steps per second of the latest
-    segment — or of the whole rotating phase while the run has had one sitting — or None,
-    the checkpoint's write time `saved_at` or None) of a point's checkpoint; (0, None, None)
-    without one. For the "left" line of --dry-run: the work still to do, priced at what the
-    machine did most recently."""
-    loaded = read_checkpoint(folder) if loaded is None else loaded
-    if loaded is None or isinstance(loaded, str):
-        return 0.0, None, None
-    meta = loaded[0]
-    pr = config["protocol"]
-    rotations = pr["transient_rotations"] + pr["window_rotations"]
-    done = meta.get("chunk", 0) / pr["samples_per_rotation"] if meta.get("phase") in ("spin", "window") else 0.0
-    now = segment_rate(meta, config)
-    steps_per_rot = config.cost()["steps_per_rotation"]
-    per_s = None
-    if now and steps_per_rot:
-        per_s = now[0] / 3600 * steps_per_rot * config.grain_count()
-    elif done and steps_per_rot and len(meta.get("segments") or []) <= 2:
-        # one sitting so far (fill, or fill then a resume before the drum turned): its own
-        # average over the rotating phase is this machine's rate
-        spin = (meta.get("timings") or {}).get("rotate", 0.0)
-        if spin >= 600:
-            per_s = done * steps_per_rot * config.grain_count() / spin
-    return (min(done / rotations, 1.0) if rotations else 0.0), per_s, meta.get("saved_at")
-
-
-def segment_rate(meta, config) -> tuple[float, float] | None:
-    """(rotations per wall hour, rotations done) of the latest segment of a run in its
-    rotating phase, from the segment's start and the checkpoint's write (saved_at,
-    saved_time); None before 10 minutes of it, or for a checkpoint without those fields. The
-    machine's speed can change between segments: this is the rate to plan with."""
-    import math
-
-    segs = meta.get("segments") or []
-    seg = segs[-1] if segs else {}
-    omega, t0 = meta.get("omega"), meta.get("spin_start")
-    at, t = meta.get("saved_at"), meta.get("saved_time")
-    if not (seg.get("phase") in ("spin", "window") and omega and t0 is not None and at and t is not None
-            and seg.get("started") and seg.get("simulated_time") is not None):
-        return None
-    per_rot = 2 * math.pi / abs(omega)
-    rot, rot0, wall = (t - t0) / per_rot, (seg["simulated_time"] - t0) / per_rot, at - seg["started"]
-    if wall < 600 or rot <= rot0:
-        return None
-    return (rot - rot0) / wall * 3600, rot
-
-
-def so_far(series, config, omega) -> str | None:
-    """The surface over the last quarter rotation of a run's per-sample series (the columns of
-    timeseries.csv, SERIES_KEYS), as block means ± their standard error over 4 blocks: a
-    look at a long run while it goes, said to be from the transient when it is. None with
-    fewer than 8 samples."""
-    import math
-
-    import numpy as np
-
-    from ..measurements import SERIES_KEYS
-    from ..metrics import block_mean, steady_state
-
-    pr = config["protocol"]
-    per_rot = pr["samples_per_rotation"]
-    if series is None or series.ndim != 2 or series.shape[1] != len(SERIES_KEYS) or len(series) < 8:
-        return None
-    last = series[-max(8, round(per_rot / 4)):]
-    col = {k: last[:, i] for i, k in enumerate(SERIES_KEYS)}
-    m = {k: block_mean(col[k], 4)[:2] for k in ("mean_slope", "S", "slope_foot", "slope_top")}
-    bed = block_mean(col["omega_bed"], 4)[0] / omega if omega else math.nan
-    r0, r1 = len(series) - len(last), len(series)
-    part = "transient" if r1 <= round(pr["transient_rotations"] * per_rot) else "partly measured window"
-    # the steady-state test of the finished run (metrics.steady_state, quarter-rotation
-    # blocks), judged against the latest block while the window has not begun
-    rot = (np.arange(len(series)) + 1) / per_rot
-    steady = steady_state(rot, series[:, SERIES_KEYS.index("mean_slope")], pr["transient_rotations"], block=0.25)
-    when = steady.get("steady_from_rotations")
-    return (f"so far ({r0 / per_rot:.2f}-{r1 / per_rot:.2f} rotation, {part}; ± over 4 blocks): "
-            f"mean slope {m['mean_slope'][0]:.3f} ± {m['mean_slope'][1]:.3f}, S {m['S'][0]:.3f} ± {m['S'][1]:.3f}, "
-            f"foot {m['slope_foot'][0]:.3f} ± {m['slope_foot'][1]:.3f}, top {m['slope_top'][0]:.3f} ± "
-            f"{m['slope_top'][1]:.3f}, bed {bed:.3f} Ω"
-            + (f"; mean slope steady from {when:.2f} rotation" if when is not None and r1 >= 2 * per_rot / 4 else ""))
