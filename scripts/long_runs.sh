@@ -21,11 +21,25 @@
 # (`study.reuse`).
 # Logs: logs/paper40.log, logs/rescaled.log. Stop with: kill -- -<pid> (the printed pids);
 # each run keeps its last checkpoint (written every output.checkpoint_interval seconds).
-#   scripts/long_runs.sh            start (or resume) the chains
+#   scripts/long_runs.sh            start (or resume) the chains (refused while those of the
+#                                   last start still run: logs/long_runs.pids)
 #   ./drumdem study studies/paper40.toml --dry-run     how far each run is
 set -eu
 cd "$(dirname "$0")/.."
 mkdir -p logs
+# Started twice, a second set of chains would take the runs the first does not hold yet
+# (three runs on two cores): refuse while a chain of the last start still lives.
+PIDS=logs/long_runs.pids
+if [ -f "$PIDS" ]; then
+    for pid in $(cat "$PIDS"); do
+        if [ -r "/proc/$pid/cmdline" ] && tr '\0' ' ' < "/proc/$pid/cmdline" | grep -q "drumdem study"; then
+            echo "long_runs.sh: the chains started before still run (pid $pid; all: $(tr '\n' ' ' < "$PIDS"))"
+            echo "  stop them first with: kill -- -$pid   (each run keeps its last checkpoint)"
+            exit 0
+        fi
+    done
+fi
+: > "$PIDS"
 RESCALED="fig5_fast fig2 fig2_fast stiffness fig4"
 # exit 0 when every run of the re-run studies is complete (read-only: nothing is run)
 rescaled_done() {
@@ -42,16 +56,19 @@ PY
 if rescaled_done; then
     setsid nohup sh -c './drumdem study studies/paper40.toml --jobs 1 --threads 2
                        ./drumdem study studies/fig4b.toml --jobs 1 --threads 2' > logs/paper40.log 2>&1 &
+    echo $! >> "$PIDS"
     echo "re-runs complete; paper40, then Fig. 4b, one run at a time on 2 threads: pid $!"
     exit 0
 fi
 # `study` exits 1 while another process still holds one of its runs: the chain goes on then
 setsid nohup sh -c './drumdem study studies/paper40.toml --jobs 1 --threads 1
                    ./drumdem study studies/fig4b.toml --jobs 1 --threads 1' > logs/paper40.log 2>&1 &
+echo $! >> "$PIDS"
 echo "paper40, then Fig. 4b: pid $!"
 setsid nohup sh -c "for s in $RESCALED; do
                        ./drumdem study studies/\$s.toml --jobs 1 --threads 1 || exit 1
                    done
                    ./drumdem study studies/paper40.toml --jobs 1 --threads 1
                    ./drumdem study studies/fig4b.toml --jobs 1 --threads 1" > logs/rescaled.log 2>&1 &
+echo $! >> "$PIDS"
 echo "rescaled studies ($RESCALED), then paper40, then Fig. 4b: pid $!"
