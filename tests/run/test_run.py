@@ -185,3 +185,34 @@ def test_dry_run_checks_prices_and_reads_the_folder_without_running(tmp_path):
     one_line_error(run_cli("run", TINY_TOML, "--out", out, "--rate", "1e6"), "--rate", "--dry-run only")
     one_line_error(run_cli("run", TINY_TOML, "--dry-run", "--rate", "0"), "--rate", "positive")
     one_line_error(run_cli("run", TINY_TOML, "--dry-run", "--set", "time.stiffness=-1"), "time.stiffness")
+
+
+def test_peek_draws_a_run_in_flight_from_its_checkpoint_without_touching_it(tmp_path):
+    """./drumdem peek: the checkpointed frame's shape numbers are the series' last sample
+    (the checkpoint is written at a sample), the pictures and snapshot go to --out, and the
+    run folder is left byte for byte as it was."""
+    import csv
+    import subprocess
+
+    out = tmp_path / "run"
+    cmd = [DRUMDEM, "run", TINY, "--out", str(out), "--quiet", "--set", "output.checkpoint_interval=0.5"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    meta = kill_at_checkpoint(proc, out, min_chunk=3)
+    assert meta, "the run finished before a rotating-phase checkpoint could be killed"
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    look = tmp_path / "look"
+    r = run_cli("peek", out, "--out", look, "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before   # untouched
+    for name in ("side_view.png", "steady_state.png", "timeseries.csv", "snapshot.vtu"):
+        assert (look / name).stat().st_size > 0, name
+    with open(look / "timeseries.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == meta["chunk"]
+    for k in ("mean_slope", "S", "slope_foot", "slope_top"):
+        assert res["shape"][k] == pytest.approx(float(rows[-1][k]), rel=1e-9, abs=1e-12), k
+    assert res["rotations"] == pytest.approx(meta["chunk"] / 60)
+    # refused in one line: a folder without a checkpoint, --out the run folder itself
+    one_line_error(run_cli("peek", tmp_path / "look"), "no config.json")
+    one_line_error(run_cli("peek", out, "--out", out), "--out", "never writes into a run")
