@@ -245,18 +245,19 @@ def stacked(cfg: RunConfig, state: dict, copies: int) -> tuple[RunConfig, dict]:
 
 
 def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: int = 200,
-                 dt: float = DT) -> dict:
+                 dt: float = DT, own_order: bool = False) -> dict:
     """Time ``steps`` steps of the state at ``threads`` threads, after ``warmup``; records the
     memory per grain as the growth of this process's RSS from before the engine was made
     (freed memory handed back first) to after the timed steps, divided by N (engine arrays,
-    Verlet list, pair buffers)."""
+    Verlet list, pair buffers). ``own_order``: keep the state's grain order (a run's own
+    checkpoint, timed as that run goes on) instead of the order a new run sorts in."""
     _release_freed_memory()
     rss0 = rss_bytes()
     eng = NativeEngine(cfg, threads=threads)
     eng.set_dt(dt)
     eng.set_omega(cfg["drum"]["omega"])
     # time the grain order a new run sorts in, whichever order the cached state was made in
-    eng.restore({**state, "grain_order": np.array([float(eng.info()["grain_order"])])})
+    eng.restore(state if own_order else {**state, "grain_order": np.array([float(eng.info()["grain_order"])])})
     eng.set_omega(cfg["drum"]["omega"])
     sec, d0, d1, cpu = time_steps(eng, steps, warmup, cpu=True)
     n = eng.n
@@ -271,6 +272,22 @@ def bench_native(cfg: RunConfig, state: dict, steps: int, threads: int, warmup: 
             "rebuild_every": steps / max(1, d1["rebuilds"] - d0["rebuilds"]),
             "contacts_per_grain": 2 * d1["grain_contacts"] / n,
             "kinetic_energy_per_grain": d1["kinetic_energy"] / n}
+
+
+def checkpoint_state(folder) -> tuple[RunConfig, dict, dict]:
+    """(config, engine state, checkpoint metadata) of a run folder's checkpoint, to time the
+    engine on that run's own state (``./drumdem bench --from``). Read as data only; InputError
+    naming the folder for a folder that is not a checkpointed run of its config.json."""
+    from .errors import InputError
+    from .progress import checkpointed_run
+
+    cfg, meta, _ = checkpointed_run(folder, "--from")
+    folder = Path(folder)
+    with np.load(folder / "checkpoint.npz", allow_pickle=False) as z:
+        state = {k[len("engine_"):]: z[k] for k in z.files if k.startswith("engine_")}
+    if not state:
+        raise InputError("--from", str(folder), "its checkpoint holds no engine state")
+    return cfg, state, meta
 
 
 def machine() -> dict:

@@ -12,7 +12,7 @@ import numpy as np
 from .measurements import SERIES_KEYS
 from .metrics import block_mean, steady_state
 
-__all__ = ["read_checkpoint", "run_progress", "progress_numbers", "segment_rate", "so_far"]
+__all__ = ["read_checkpoint", "checkpointed_run", "run_progress", "progress_numbers", "segment_rate", "so_far"]
 
 
 def read_checkpoint(folder):
@@ -27,6 +27,39 @@ def read_checkpoint(folder):
             return json.loads(bytes(z["meta"]).decode()), (z["series"] if "series" in z.files else None)
     except (OSError, ValueError, KeyError) as err:
         return str(err)
+
+
+def checkpointed_run(folder, key):
+    """(config, meta, series) of a run folder with a checkpoint of its own config.json (the
+    folder of a run in flight or interrupted); InputError under ``key`` (the option naming
+    the folder) for anything else: no folder, no or another config, no or an unreadable
+    checkpoint."""
+    from pathlib import Path
+
+    from .config import RunConfig
+    from .errors import InputError
+
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(key, str(folder), "not a folder")
+    cj = folder / "config.json"
+    if not cj.is_file():
+        raise InputError(key, str(folder), "no config.json: not a run folder")
+    try:
+        config = RunConfig(json.loads(cj.read_text(encoding="utf-8"))["config"])
+    except (ValueError, KeyError, TypeError) as err:
+        raise InputError(key, str(cj), f"not a run's config.json ({err})") from None
+    loaded = read_checkpoint(folder)
+    if loaded is None:
+        raise InputError(key, str(folder), "no checkpoint.npz" + (" (a finished run: run.json holds its results)"
+                                                                  if (folder / "run.json").is_file() else " yet"))
+    if isinstance(loaded, str):
+        raise InputError(key, str(folder / "checkpoint.npz"), f"unreadable checkpoint ({loaded})")
+    meta, series = loaded
+    if meta.get("config_hash") not in (None, config.hash()):
+        raise InputError(key, str(folder), f"its checkpoint (hash {meta['config_hash']}) is not of its "
+                                           f"config.json (hash {config.hash()})")
+    return config, meta, series
 
 
 def run_progress(folder, config, loaded=None) -> str | None:

@@ -94,3 +94,33 @@ def test_stacked_copies():
     np.testing.assert_array_equal(big.velocities()[2 * n:], v0)
     big.step(5)
     assert big.health()["non_finite"] == 0 and big.health()["outside"] == 0
+
+
+def test_bench_from_a_run_times_its_own_checkpointed_state(tmp_path):
+    """--from RUN_FOLDER: the run's drum, stiffness, dt and grain order, from its checkpoint
+    (a killed tiny run here); refused in one line with the case flags or without a checkpoint."""
+    import json
+    import subprocess
+
+    from _shared import DRUMDEM, TINY_TOML, kill_at_checkpoint
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([DRUMDEM, "run", str(TINY_TOML), "--out", str(out), "--quiet",
+                             "--set", "output.checkpoint_interval=0.5"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    meta = kill_at_checkpoint(proc, out, min_chunk=2)
+    assert meta, "the run finished before a rotating-phase checkpoint could be killed"
+    r = drumdem("bench", "--from", out, "--steps", "20", "--threads", "1", "--json")
+    assert r.returncode == 0, r.stderr
+    (run,) = json.loads(r.stdout)["runs"]
+    cfg = json.loads((out / "config.json").read_text())["derived"]
+    assert run["case"] == "from_run" and run["n"] == cfg["N"] and run["dt"] == pytest.approx(cfg["dt"])
+    assert run["stiffness"] == 0.01 and run["particle_steps_per_s"] > 0 and run["rotations_per_hour"] > 0
+    before = (out / "checkpoint.npz").read_bytes()
+    dry = drumdem("bench", "--from", out, "--dry-run")
+    assert dry.returncode == 0 and f"N = {cfg['N']}" in dry.stdout and "its own grain order" in dry.stdout
+    assert (out / "checkpoint.npz").read_bytes() == before            # the run is not touched
+    one_line_error(drumdem("bench", "--from", out, "--case", "paper40"), "--from", "not with --case")
+    one_line_error(drumdem("bench", "--from", tmp_path), "--from", "no config.json")
+    (out / "checkpoint.npz").unlink()
+    one_line_error(drumdem("bench", "--from", out), "--from", "no checkpoint.npz")

@@ -34,6 +34,9 @@ def register(sub):
     p.add_argument("--repeat", type=int, default=1,
                    help="time each --copies point this many times, round robin over the series, and keep the "
                         "one of least CPU time (the least disturbed by other processes on a shared machine); default 1")
+    p.add_argument("--from", dest="from_run", metavar="RUN_FOLDER",
+                   help="time the engine on a run's own state, from its checkpoint (its drum, stiffness, dt "
+                        "and grain order; nothing to prepare), e.g. a long run in flight; native only")
     p.add_argument("--dry-run", action="store_true",
                    help="print the cases, their N, whether their flowing state is cached and what preparing "
                         "it costs, then stop")
@@ -118,6 +121,52 @@ def measured_rate(seconds=0.3) -> float:
             return eng.n * n / sec
 
 
+def _bench_from_run(args, note):
+    """--from RUN_FOLDER: the native engine on that run's checkpointed state, at each thread count."""
+    import os
+
+    from ..bench import bench_native, checkpoint_state, machine
+    from ..errors import InputError
+
+    clash = [f for f, v in (("--case", args.case != "bench"), ("--R", args.R is not None), ("--L", args.L is not None),
+                            ("--omega", args.omega is not None), ("--n", args.n is not None),
+                            ("--lengths", bool(args.lengths)), ("--copies", bool(args.copies)),
+                            ("--backend", args.backend != "native")) if v]
+    if clash:
+        raise InputError("--from", args.from_run, f"times the run's own drum: not with {', '.join(clash)}")
+    threads = args.threads or sorted({1, len(os.sched_getaffinity(0))})
+    for t in threads:
+        if t < 1:
+            raise InputError("--threads", t, "must be >= 1")
+    cfg, state, meta = checkpoint_state(args.from_run)
+    d = cfg.derived()
+    pr = cfg["protocol"]
+    rot = meta.get("chunk", 0) / pr["samples_per_rotation"] if meta.get("phase") in ("spin", "window") else 0.0
+    head = (f"run {args.from_run} at {rot:.2f} rotation ({meta.get('phase')}): N = {d['N']}, R = "
+            f"{cfg['drum']['R_over_d']:g} d, L = {cfg['drum']['L_over_d']:g} d, Ω = {cfg['drum']['omega']:g} rad/s, "
+            f"s = {cfg['time']['stiffness']:g}, dt = {d['dt']:.3g} s, its own grain order, {args.steps} steps after 200")
+    if args.dry_run:
+        print(head)
+        return 0
+    if not args.json:
+        print(head)
+    runs = []
+    for t in threads:
+        r = dict(bench_native(cfg, state, args.steps, t, dt=d["dt"], own_order=True), case="from_run",
+                 run_folder=str(args.from_run))
+        spr = cfg.cost()["steps_per_rotation"]   # the run's pace at this rate
+        r["rotations_per_hour"] = r["particle_steps_per_s"] / (r["n"] * spr) * 3600 if spr else None
+        runs.append(r)
+        if not args.json:
+            print(f"  native  threads={t}  N={r['n']:6d}  steps={r['steps']}  {r['seconds']:8.2f} s  "
+                  f"{r['particle_steps_per_s']:.3e} particle-steps/s  {r['ns_per_particle_step']:.1f} ns/particle-step "
+                  f"({r['cpu_ns_per_particle_step']:.1f} ns of CPU per thread)"
+                  + (f"  {r['rotations_per_hour']:.3f} rotation/h" if r["rotations_per_hour"] else ""))
+    if args.json:
+        print(json.dumps({"runs": runs, "machine": machine()}, default=float))
+    return 0
+
+
 def main(args):
     import os
 
@@ -136,6 +185,8 @@ def main(args):
         raise InputError("--n", args.n, "must be >= 100")
     if args.n is not None and args.L is not None:
         raise InputError("--n", args.n, f"and --L {args.L:g} both set the drum length: give one of them")
+    if args.from_run is not None:
+        return _bench_from_run(args, note)
     case = _case_from(args)
     custom = case != CASES["bench"]
     if custom and args.backend != "native":

@@ -29,29 +29,9 @@ def register(subparsers):
 def load_state(folder: Path):
     """(config, meta, series, arrays) of a run folder's checkpoint, or InputError naming
     what is missing. ``arrays``: positions, velocities, radii, kinds, ids of the grains."""
-    from ..config import RunConfig
-    from ..progress import read_checkpoint
+    from ..progress import checkpointed_run
 
-    if not folder.is_dir():
-        raise InputError("folder", str(folder), "not a folder")
-    cj = folder / "config.json"
-    if not cj.is_file():
-        raise InputError("folder", str(folder), "no config.json: not a run folder")
-    try:
-        config = RunConfig(json.loads(cj.read_text(encoding="utf-8"))["config"])
-    except (ValueError, KeyError, TypeError) as err:
-        raise InputError("folder", str(cj), f"not a run's config.json ({err})") from None
-    loaded = read_checkpoint(folder)
-    if loaded is None:
-        why = ("a finished run (run.json): its own pictures are in the folder"
-               if (folder / "run.json").is_file() else "no checkpoint.npz yet")
-        raise InputError("folder", str(folder), why)
-    if isinstance(loaded, str):
-        raise InputError("folder", str(folder / "checkpoint.npz"), f"unreadable checkpoint ({loaded})")
-    meta, series = loaded
-    if meta.get("config_hash") not in (None, config.hash()):
-        raise InputError("folder", str(folder), f"its checkpoint (hash {meta['config_hash']}) is not of its "
-                                                f"config.json (hash {config.hash()})")
+    config, meta, series = checkpointed_run(folder, "folder")
     try:
         with np.load(folder / "checkpoint.npz", allow_pickle=False) as z:
             col = {k: np.asarray(z[f"engine_{k}"], float) for k in ("x", "y", "z", "vx", "vy", "vz", "r")}
