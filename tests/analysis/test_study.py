@@ -655,3 +655,38 @@ def test_dry_run_tells_how_far_a_run_is_and_how_its_surface_looks_so_far(tmp_pat
     np.savez(folder / "checkpoint.npz", meta=np.frombuffer(json.dumps({**meta, "chunk": 5}).encode(), np.uint8),
              series=series[:5])
     assert "\n" not in run_progress(folder, cfg)
+
+
+def test_dry_run_peek_draws_the_runs_in_flight(tmp_path):
+    """study --dry-run --peek: a point's run killed at a checkpoint is drawn into
+    <study folder>/peek/<run folder>/ (./drumdem peek), its folder untouched; --peek alone is refused."""
+    import subprocess
+
+    from _shared import DRUMDEM, kill_at_checkpoint
+    from drumdem.study import Study
+
+    path = write_study(tmp_path / "s.toml", {"name": "peeky", "grid": {"drum.omega": [1.0]}})
+    root = tmp_path / "out"
+    s = Study.from_file(path)
+    (p,) = s.points
+    folder = s.folder(p, root)
+    # the point's own config as a run file: the same hash, so the study sees its run
+    run_toml = tmp_path / "point.toml"
+    lines = []
+    for sec, table in p.config.to_dict().items():
+        lines.append(f"[{sec}]")
+        lines += [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+    run_toml.write_text("\n".join(lines) + "\n")
+    proc = subprocess.Popen([DRUMDEM, "run", str(run_toml), "--out", str(folder), "--quiet",
+                             "--set", "output.checkpoint_interval=0.5"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert kill_at_checkpoint(proc, folder, min_chunk=2), "the run ended before a checkpoint could be killed"
+    before = sorted(f.name for f in folder.iterdir())
+    r = drumdem("study", str(path), "--out", str(root), "--dry-run", "--peek")
+    assert r.returncode == 0, r.stderr
+    assert "partial" in r.stdout and "peek: " in r.stdout
+    look = root / "peek" / folder.name
+    assert (look / "side_view.png").stat().st_size > 0 and (look / "steady_state.png").stat().st_size > 0
+    assert sorted(f.name for f in folder.iterdir()) == before
+    bad = drumdem("study", str(path), "--out", str(root), "--peek")
+    assert bad.returncode == 2 and "--peek" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

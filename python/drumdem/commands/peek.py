@@ -45,22 +45,22 @@ def load_state(folder: Path):
     return config, meta, series, arrays
 
 
-def run(args):
+def peek_run(folder: Path, out: Path, key="--out") -> tuple:
+    """Draw a run folder's checkpoint into ``out`` (side_view.png, snapshot.vtu, and with a
+    series timeseries.csv, steady_state.png). Returns (config, result): the phase, rotations,
+    the checkpointed frame's shape numbers and bed rate, the steady-state rotation, the files."""
     from ..measure import FreeSurfaceProfile, bed_rotation_rate
     from ..measurements import SERIES_KEYS
     from ..metrics import shape_metrics, steady_state
     from ..output import side_view_png, steady_state_png, write_series_csv, write_vtu
-    from ..progress import run_progress
 
-    folder = Path(args.folder)
     config, meta, series, g = load_state(folder)
-    out = Path(args.out) if args.out else Path("peek") / folder.resolve().name
+    if out.resolve() == folder.resolve():
+        raise InputError(key, str(out), "is the run folder itself: peek never writes into a run")
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise InputError("--out", str(out), f"cannot be used as a folder: {err.strerror or err}") from None
-    if out.resolve() == folder.resolve():
-        raise InputError("--out", str(out), "is the run folder itself: peek never writes into a run")
+        raise InputError(key, str(out), f"cannot be used as a folder: {err.strerror or err}") from None
     R, L, d = config.R, config.L, config.d
     ms = config["measure"]
     prof = FreeSurfaceProfile(R, L, bin_width=ms["bin_width_d"] * d, slice_width=ms["slice_width_d"] * d,
@@ -93,15 +93,25 @@ def run(args):
     result = {"folder": str(folder), "phase": meta.get("phase"), "rotations": done, "part": part,
               "shape": shape, "omega_bed_over_omega": bed / omega if omega else None,
               "steady_from_rotations": (steady or {}).get("steady_from_rotations"), "files": files}
+    return config, result
+
+
+def run(args):
+    from ..progress import run_progress
+
+    folder = Path(args.folder)
+    out = Path(args.out) if args.out else Path("peek") / folder.resolve().name
+    config, result = peek_run(folder, out)
     if args.json:
         print(json.dumps(result, allow_nan=True))
         return 0
-    print(f"peek {folder}: {title.splitlines()[1]}")
+    shape = result["shape"]
+    print(f"peek {folder}: checkpoint at {result['rotations']:.2f} rotation ({result['part']})")
     prog = run_progress(folder, config)
     if prog:
         print("  " + prog.replace("\n         ", "\n  "))
     print(f"  the checkpointed state (one frame, not a mean): mean slope {shape['mean_slope']:.3f}, "
           f"S {shape['S']:.3f}, foot {shape['slope_foot']:.3f}, top {shape['slope_top']:.3f}, "
           f"bed {result['omega_bed_over_omega']:.3f} Ω")
-    print("  wrote " + ", ".join(files.values()))
+    print("  wrote " + ", ".join(result["files"].values()))
     return 0

@@ -29,6 +29,9 @@ def register(sub):
                    help="override a config key in every run (not a swept key), repeatable")
     p.add_argument("--dry-run", action="store_true", help="list the expanded runs and their state; run nothing")
     add_rate_option(p, "the runs")
+    p.add_argument("--peek", action="store_true",
+                   help="with --dry-run: also draw each run in flight from its checkpoint into "
+                        "<study folder>/peek/<run folder>/ (./drumdem peek: side view, series so far)")
     p.add_argument("--only-summary", action="store_true",
                    help="run nothing; rewrite summary and figures from the complete runs")
     p.add_argument("--no-figures", action="store_true",
@@ -47,6 +50,8 @@ def main(args):
     if args.threads is not None and args.threads < 0:
         raise InputError("--threads", args.threads, "must be >= 0 (0: the engine's choice)")
     check_rate(args, "the runs")
+    if args.peek and not args.dry_run:
+        raise InputError("--peek", True, "draws the runs in flight for --dry-run only")
     if args.dry_run and args.only_summary:
         raise InputError("--dry-run", True, "cannot be combined with --only-summary")
     overrides = [parse_override(s) for s in args.overrides]
@@ -83,6 +88,13 @@ def main(args):
             prog = run_progress(folder, p.config, loaded)
             if prog:
                 print(f"         {prog}")
+            if args.peek and st in ("partial", "running") and isinstance(loaded, tuple) \
+                    and loaded[0].get("config_hash") in (None, p.hash):
+                from .peek import peek_run
+
+                _, look = peek_run(folder, root / "peek" / folder.name, key="--peek")
+                print(f"         peek: {root / 'peek' / folder.name}/ "
+                      f"({', '.join(Path(f).name for f in look['files'].values())})")
             if st in ("done", "conflict"):
                 continue
             frac, seg, at = progress_numbers(folder, p.config, loaded)
