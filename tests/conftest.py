@@ -45,3 +45,19 @@ def tiny_config():
 def free_params():
     """A factory: SimParams of grains in free space (no walls, no gravity), then attributes."""
     return _shared.free_params
+
+
+@pytest.fixture(scope="session")
+def inflight_run(tmp_path_factory):
+    """A tiny run killed at a checkpoint of its rotating phase (at least 3 samples): the
+    folder of a run in flight, as peek and bench --from read it. Read it, never change it
+    (copy it first)."""
+    import subprocess
+
+    out = tmp_path_factory.mktemp("inflight") / "run"
+    proc = subprocess.Popen([_shared.DRUMDEM, "run", str(_shared.TINY_TOML), "--out", str(out), "--quiet",
+                             "--set", "output.checkpoint_interval=0.5"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    meta = _shared.kill_at_checkpoint(proc, out, min_chunk=3)
+    assert meta, "the tiny run finished before a rotating-phase checkpoint could be killed"
+    return out

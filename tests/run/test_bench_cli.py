@@ -96,20 +96,13 @@ def test_stacked_copies():
     assert big.health()["non_finite"] == 0 and big.health()["outside"] == 0
 
 
-def test_bench_from_a_run_times_its_own_checkpointed_state(tmp_path):
+def test_bench_from_a_run_times_its_own_checkpointed_state(tmp_path, inflight_run):
     """--from RUN_FOLDER: the run's drum, stiffness, dt and grain order, from its checkpoint
     (a killed tiny run here); refused in one line with the case flags or without a checkpoint."""
     import json
-    import subprocess
+    import shutil
 
-    from _shared import DRUMDEM, TINY_TOML, kill_at_checkpoint
-
-    out = tmp_path / "run"
-    proc = subprocess.Popen([DRUMDEM, "run", str(TINY_TOML), "--out", str(out), "--quiet",
-                             "--set", "output.checkpoint_interval=0.5"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    meta = kill_at_checkpoint(proc, out, min_chunk=2)
-    assert meta, "the run finished before a rotating-phase checkpoint could be killed"
+    out = inflight_run
     r = drumdem("bench", "--from", out, "--steps", "20", "--threads", "1", "--json")
     assert r.returncode == 0, r.stderr
     (run,) = json.loads(r.stdout)["runs"]
@@ -122,5 +115,7 @@ def test_bench_from_a_run_times_its_own_checkpointed_state(tmp_path):
     assert (out / "checkpoint.npz").read_bytes() == before            # the run is not touched
     one_line_error(drumdem("bench", "--from", out, "--case", "paper40"), "--from", "not with --case")
     one_line_error(drumdem("bench", "--from", tmp_path), "--from", "no config.json")
-    (out / "checkpoint.npz").unlink()
-    one_line_error(drumdem("bench", "--from", out), "--from", "no checkpoint.npz")
+    bare = tmp_path / "bare"
+    shutil.copytree(out, bare)
+    (bare / "checkpoint.npz").unlink()
+    one_line_error(drumdem("bench", "--from", bare), "--from", "no checkpoint.npz")

@@ -187,18 +187,17 @@ def test_dry_run_checks_prices_and_reads_the_folder_without_running(tmp_path):
     one_line_error(run_cli("run", TINY_TOML, "--dry-run", "--set", "time.stiffness=-1"), "time.stiffness")
 
 
-def test_peek_draws_a_run_in_flight_from_its_checkpoint_without_touching_it(tmp_path):
+def test_peek_draws_a_run_in_flight_from_its_checkpoint_without_touching_it(tmp_path, inflight_run):
     """./drumdem peek: the checkpointed frame's shape numbers are the series' last sample
     (the checkpoint is written at a sample), the pictures and snapshot go to --out, and the
     run folder is left byte for byte as it was."""
     import csv
-    import subprocess
 
-    out = tmp_path / "run"
-    cmd = [DRUMDEM, "run", TINY, "--out", str(out), "--quiet", "--set", "output.checkpoint_interval=0.5"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    meta = kill_at_checkpoint(proc, out, min_chunk=3)
-    assert meta, "the run finished before a rotating-phase checkpoint could be killed"
+    import numpy as np
+
+    out = inflight_run
+    with np.load(out / "checkpoint.npz", allow_pickle=False) as z:
+        meta = json.loads(bytes(z["meta"]).decode())
     before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
     look = tmp_path / "look"
     r = run_cli("peek", out, "--out", look, "--json")
