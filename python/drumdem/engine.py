@@ -192,7 +192,10 @@ class Engine(abc.ABC):
         raise NotImplementedError(f"the {self.name} engine does not give its contact forces")
 
     @abc.abstractmethod
-    def state(self) -> dict: ...
+    def state(self, compact: bool = False) -> dict:
+        """The whole dynamical state as numpy arrays, enough to continue bit for bit.
+        ``compact``: a smaller state where the engine has one (the native engine: half a
+        kick into the next step, without forces and torques); an engine without one ignores it."""
 
     @abc.abstractmethod
     def restore(self, state: dict): ...
@@ -338,8 +341,11 @@ class NativeEngine(Engine):
     def steps(self):
         return self.sim.steps
 
-    def state(self) -> dict:
-        return {k: np.asarray(v) for k, v in self.sim.save_state().items()}
+    def state(self, compact: bool = False) -> dict:
+        # compact (while the drum turns): velocities half a kick into the next step and no
+        # forces or torques, 12 of the 18 per-grain arrays; the next step drifts, evaluates
+        # the forces and kicks, bit for bit as without the checkpoint (Simulation::saveState)
+        return {k: np.asarray(v) for k, v in self.sim.save_state(compact).items()}
 
     def restore(self, state: dict):
         self.sim.load_state({k: np.asarray(v, dtype=float) for k, v in state.items()})

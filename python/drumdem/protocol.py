@@ -57,7 +57,12 @@ from .hugepages import describe as describe_hugepages
 
 PHASES = ("fill", "settle", "spin", "window", "done")
 CHECKPOINT = "checkpoint.npz"
-CHECKPOINT_VERSION = 2   # plain arrays + JSON, no pickle; 1 was the pickled measurement state
+# plain arrays + JSON, no pickle. 3: while the drum turns, the native engine's compact state
+# (half a kick into the next step, no forces or torques: 0.68 of the size); 2: the end-of-step
+# state with forces (read as ever: runs started before continue through it); 1 was the pickled
+# measurement state
+CHECKPOINT_VERSION = 3
+CHECKPOINT_VERSIONS_READ = (2, 3)
 LOCK = ".lock"
 RUN_FILES = ("config.json", "run.json", CHECKPOINT)  # a folder holding one of these is a run folder
 # The run guard (DrumRun._guard) stops a run whose state is broken: a NaN/inf, a grain centre
@@ -350,7 +355,7 @@ class DrumRun:
         self._guard(engine, state)  # never a bad state over a good checkpoint
         self._tick(state["timings"])  # a resumed run's timings then hold every segment
         try:
-            arrays = {f"engine_{k}": v for k, v in engine.state().items()}
+            arrays = {f"engine_{k}": v for k, v in engine.state(compact=state["phase"] in ("spin", "window")).items()}
         except NotImplementedError as err:
             if not getattr(self, "_warned_ckpt", False):
                 self.log(f"checkpoints disabled: {err}")
@@ -388,8 +393,9 @@ class DrumRun:
                 if not isinstance(meta, dict):
                     raise refuse("'meta' is not a JSON object")
                 version = meta.get("checkpoint_version", 1)
-                if version != CHECKPOINT_VERSION:
-                    raise refuse(f"format version {version}, this drumdem reads {CHECKPOINT_VERSION}")
+                if version not in CHECKPOINT_VERSIONS_READ:
+                    raise refuse(f"format version {version}, this drumdem reads "
+                                 f"{', '.join(map(str, CHECKPOINT_VERSIONS_READ))}")
                 want = {"phase": str, "chunk": int, "settle_time": (int, float), "settled": bool,
                         "timings": dict, "config_hash": str, "omega": (int, float)}
                 for k, kind in want.items():

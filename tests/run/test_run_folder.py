@@ -77,7 +77,11 @@ def test_checkpoint_holds_no_pickle(interrupted):
         for k in z.files:
             assert z[k].dtype != object, k       # loads without pickle: plain arrays only
         meta = json.loads(bytes(z["meta"]).decode())
-    assert meta["checkpoint_version"] == 2 and meta["fingerprint"]
+    assert meta["checkpoint_version"] == 3 and meta["fingerprint"]
+    # taken while the drum turns: the compact state (half a kick ahead, no forces or torques)
+    assert meta["phase"] in ("spin", "window")
+    with np.load(interrupted / "checkpoint.npz", allow_pickle=False) as z:
+        assert "engine_half_kicked" in z.files and not {"engine_fx", "engine_tz"} & set(z.files)
     # when and at which simulated time it was written (the latest segment's rate)
     assert abs(meta["saved_at"] - time.time()) < 3600 and meta["saved_time"] >= meta["spin_start"]
 

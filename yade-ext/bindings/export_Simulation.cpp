@@ -248,11 +248,13 @@ void export_Simulation(py::module_& m) {
                       "the order grains are kept in memory: 0 cells z-major (checkpoints written "
                       "before the order was recorded), 1 axial index fastest (default); it changes "
                       "only the summation order, and a checkpoint carries it")
-        .def("save_state", [](const Simulation& s) {
+        .def("save_state", [](const Simulation& s, bool compact) {
                  py::dict o;
-                 for (const auto& [k, v] : s.saveState()) o[py::str(k)] = py::array_t<double>(v.size(), v.data());
+                 for (const auto& [k, v] : s.saveState(compact)) o[py::str(k)] = py::array_t<double>(v.size(), v.data());
                  return o;
-             }, "the whole dynamical state (internal order), enough to continue bit for bit")
+             }, py::arg("compact") = false,
+             "the whole dynamical state (internal order), enough to continue bit for bit; compact: "
+             "half a kick into the next step, without forces and torques (6 fewer arrays)")
         .def("load_state", [](Simulation& s, const py::dict& d) {
                  std::map<std::string, std::vector<double>> st;
                  for (auto item : d) st[item.first.cast<std::string>()] = flat(item.second.cast<Array>());

@@ -665,15 +665,24 @@ void Simulation::kick(double h) {
 }
 
 void Simulation::step(std::int64_t nsteps) {
-    if (!forcesValid_) {
+    const double dt = p_.dt;
+    bool packed = false;
+    // a compact checkpoint holds the velocities after the next step's first half kick
+    // (saveState): that step starts at its drift
+    bool kickFirst = !halfKicked_;
+    if (halfKicked_) {
+        if (nsteps <= 0) return;
+        halfKicked_ = false;
+        forcesValid_ = true;  // the loop's first force pass gives the current forces
+    } else if (!forcesValid_) {
         if (needRebuild()) rebuild();
         computeForces();
         forcesValid_ = true;
     }
-    const double dt = p_.dt;
-    bool packed = false;
     for (std::int64_t s = 0; s < nsteps; ++s) {
-        if (kickDrift(0.5 * dt)) rebuild();
+        const bool due = kickDrift(0.5 * dt, kickFirst);
+        kickFirst = true;
+        if (due) rebuild();
         else packed = true;
         computeForces(packed);
         packed = false;
@@ -686,7 +695,7 @@ void Simulation::step(std::int64_t nsteps) {
 
 // Steps 1–2 fused in one pass: kick, drift, wrap, refresh the packed copies and find the
 // largest displacement since the last list build. Returns whether a rebuild is due.
-bool Simulation::kickDrift(double h) {
+bool Simulation::kickDrift(double h, bool kickFirst) {
     const std::size_t n = size();
     const double dt = p_.dt, L = p_.length;
     const bool periodic = p_.periodic, rot = !p_.blockRotations;
@@ -695,7 +704,7 @@ bool Simulation::kickDrift(double h) {
     double worst = 0.0;
 #pragma omp parallel for schedule(static) num_threads(p_.threads) reduction(max : worst)
     for (std::size_t i = 0; i < n; ++i) {
-        kickGrain(i, h, rot);
+        if (kickFirst) kickGrain(i, h, rot);
         x_[i] += dt * vx_[i];
         y_[i] += dt * vy_[i];
         z_[i] += dt * vz_[i];
@@ -859,19 +868,40 @@ std::vector<double> Simulation::contacts() {
 // and history are all saved, so a restored run rebuilds the identical list and continues
 // bit for bit.
 
-std::map<std::string, std::vector<double>> Simulation::saveState() const {
+std::map<std::string, std::vector<double>> Simulation::saveState(bool compact) const {
     std::map<std::string, std::vector<double>> s;
     s["x"] = x_; s["y"] = y_; s["z"] = z_;
-    s["vx"] = vx_; s["vy"] = vy_; s["vz"] = vz_;
-    s["wx"] = wx_; s["wy"] = wy_; s["wz"] = wz_;
-    s["fx"] = fx_; s["fy"] = fy_; s["fz"] = fz_;
-    s["tx"] = tx_; s["ty"] = ty_; s["tz"] = tz_;
+    const bool halfKickedOut = halfKicked_ || (compact && forcesValid_);
+    if (halfKickedOut) {
+        s["vx"] = vx_; s["vy"] = vy_; s["vz"] = vz_;
+        s["wx"] = wx_; s["wy"] = wy_; s["wz"] = wz_;
+        if (!halfKicked_) {  // the next step's first half kick, the same operations as kickGrain
+            const double h = 0.5 * p_.dt;
+            const bool rot = !p_.blockRotations;
+            for (std::size_t i = 0; i < size(); ++i) {
+                const double a = h * invM_[i];
+                s["vx"][i] += a * fx_[i]; s["vy"][i] += a * fy_[i]; s["vz"][i] += a * fz_[i];
+                if (rot) {
+                    const double b = h * invI_[i];
+                    s["wx"][i] += b * tx_[i]; s["wy"][i] += b * ty_[i]; s["wz"][i] += b * tz_[i];
+                } else {
+                    s["wx"][i] = s["wy"][i] = s["wz"][i] = 0.0;
+                }
+            }
+        }
+        s["half_kicked"] = {1.0};
+    } else {
+        s["vx"] = vx_; s["vy"] = vy_; s["vz"] = vz_;
+        s["wx"] = wx_; s["wy"] = wy_; s["wz"] = wz_;
+        s["fx"] = fx_; s["fy"] = fy_; s["fz"] = fz_;
+        s["tx"] = tx_; s["ty"] = ty_; s["tz"] = tz_;
+    }
     s["r"] = r_;
     s["x0"] = x0_; s["y0"] = y0_; s["z0"] = z0_;
     s["kind"].assign(kind_.begin(), kind_.end());
     s["id"].assign(id_.begin(), id_.end());
     s["scalars"] = {time_, angle_, double(steps_), double(rebuilds_), double(nextId_), maxOverlapSeen_,
-                    double(maxNbr_), forcesValid_ ? 1.0 : 0.0, rebuildPending_ ? 1.0 : 0.0};
+                    double(maxNbr_), forcesValid_ && !halfKickedOut ? 1.0 : 0.0, rebuildPending_ ? 1.0 : 0.0};
     auto flat = [](const std::vector<Vec3>& v) {
         std::vector<double> o(3 * v.size());
         for (std::size_t a = 0; a < v.size(); ++a)
@@ -894,8 +924,18 @@ void Simulation::loadState(const std::map<std::string, std::vector<double>>& s) 
     // short array, a bad id or a NaN must be refused, not segfault or run on silently.
     auto bad = [](const std::string& what) { throw std::invalid_argument("checkpoint: " + what); };
     const std::size_t n = get("r").size();
+    // a compact checkpoint (saveState): velocities half a kick into the next step, no forces
+    bool halfKicked = false;
+    if (auto it = s.find("half_kicked"); it != s.end()) {
+        if (it->second.size() != 1 || (it->second[0] != 0.0 && it->second[0] != 1.0))
+            bad("'half_kicked' is not 0 or 1");
+        halfKicked = it->second[0] == 1.0;
+    }
     for (const char* k : {"x", "y", "z", "vx", "vy", "vz", "wx", "wy", "wz", "fx", "fy", "fz", "tx",
                           "ty", "tz", "r", "kind", "id"}) {
+        const std::string key = k;
+        if (halfKicked && (key == "fx" || key == "fy" || key == "fz" || key == "tx" || key == "ty" || key == "tz"))
+            continue;  // forces and torques: not in a compact checkpoint (ignored if there)
         const auto& v = get(k);
         if (v.size() != n) bad(std::string("'") + k + "' has " + std::to_string(v.size()) + " entries, not " + std::to_string(n));
         for (double e : v)
@@ -941,8 +981,12 @@ void Simulation::loadState(const std::map<std::string, std::vector<double>>& s) 
     x_ = get("x"); y_ = get("y"); z_ = get("z");
     vx_ = get("vx"); vy_ = get("vy"); vz_ = get("vz");
     wx_ = get("wx"); wy_ = get("wy"); wz_ = get("wz");
-    fx_ = get("fx"); fy_ = get("fy"); fz_ = get("fz");
-    tx_ = get("tx"); ty_ = get("ty"); tz_ = get("tz");
+    if (halfKicked) {  // evaluated by the next step, after its drift
+        for (auto* f : {&fx_, &fy_, &fz_, &tx_, &ty_, &tz_}) f->assign(n, 0.0);
+    } else {
+        fx_ = get("fx"); fy_ = get("fy"); fz_ = get("fz");
+        tx_ = get("tx"); ty_ = get("ty"); tz_ = get("tz");
+    }
     r_ = get("r");
     x0_ = get("x0"); y0_ = get("y0"); z0_ = get("z0");
     const auto& kd = get("kind");
@@ -961,8 +1005,9 @@ void Simulation::loadState(const std::map<std::string, std::vector<double>>& s) 
     const auto& sc = get("scalars");
     time_ = sc[0]; angle_ = sc[1]; steps_ = std::int64_t(sc[2]); rebuilds_ = std::int64_t(sc[3]);
     nextId_ = std::int64_t(sc[4]); maxOverlapSeen_ = sc[5]; maxNbr_ = int(sc[6]);
-    forcesValid_ = sc[7] != 0.0;
+    forcesValid_ = !halfKicked && sc[7] != 0.0;
     rebuildPending_ = sc[8] != 0.0;
+    halfKicked_ = halfKicked;
     grainOrder_ = order;
     auto unflat = [](const std::vector<double>& o) {
         std::vector<Vec3> v(o.size() / 3);

@@ -784,9 +784,10 @@ class LammpsEngine(DumpArrays, ExternalEngine):
         self._max_overlap_seen = 0.0
 
     # -- checkpoints -----------------------------------------------------------------------
-    def state(self) -> dict:
+    def state(self, compact: bool = False) -> dict:
         """Positions, velocities, spins (exact), radii, kinds and the clock: with the paper's
-        history-free law that is the whole dynamical state."""
+        history-free law that is the whole dynamical state (already compact: ``compact`` is
+        ignored)."""
         if self.config["contact"]["tangential"] != "regularized_coulomb":
             raise NotImplementedError("the LAMMPS backend does not checkpoint the spring–slider's "
                                       "shear history")

@@ -276,7 +276,7 @@ class ReplayEngine(DumpArrays, Engine):
     def reset_max_overlap(self):
         self._seen = 0.0
 
-    def state(self):
+    def state(self, compact=False):
         raise NotImplementedError("a replayed LAMMPS cluster job is not checkpointed (finish reads its frames again)")
 
     def restore(self, state):

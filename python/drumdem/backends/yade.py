@@ -530,10 +530,11 @@ class YadeEngine(ExternalEngine):
         self._max_overlap_seen = 0.0
 
     # -- checkpoints -----------------------------------------------------------------------
-    def state(self) -> dict:
+    def state(self, compact: bool = False) -> dict:
         """The whole YADE scene (``O.sceneToString``, YADE's binary serialization: bodies,
         interactions with their shear-force history, engines, time) plus this wrapper's
-        bookkeeping, as numpy arrays (the protocol stores them in its .npz checkpoint)."""
+        bookkeeping, as numpy arrays (the protocol stores them in its .npz checkpoint);
+        ``compact`` is ignored (the scene is what YADE gives)."""
         with self._active() as O:
             blob = O.sceneToString()
         meta = {"gids": self._gids, "n_walls": self._n_walls, "wall_ids": self._wall_ids,

@@ -154,7 +154,13 @@ public:
     std::vector<std::int64_t> contactPairs();
 
     // --- checkpoint: the whole dynamical state, enough to continue bit for bit ----------
-    std::map<std::string, std::vector<double>> saveState() const;
+    /// compact: with the forces current (after a step), save the state half a kick into the
+    /// next step instead — velocities v + (dt/2) F/m, ω + (dt/2) T/I, exactly as that step's
+    /// first half kick computes them — and no forces or torques (6 of the 18 per-grain
+    /// arrays): the next step() then drifts, evaluates the forces and kicks, bit for bit as
+    /// the uninterrupted run. Otherwise (or with the forces not current) the end-of-step
+    /// state with its forces.
+    std::map<std::string, std::vector<double>> saveState(bool compact = false) const;
     void loadState(const std::map<std::string, std::vector<double>>& state);
 
     /// The γ_t the force loop uses, after the slip cap: per pair kind (dd, ds, ss) and per
@@ -196,7 +202,7 @@ private:
     void sortByCell();
     void buildNeighbourList();   // from the reference positions x0_
     void computeForces(bool packed = false);  // packed: packPos_/packMot_ are current
-    bool kickDrift(double h);
+    bool kickDrift(double h, bool kickFirst = true);
     template <bool Periodic, bool Slider>
     void computeForcesImpl();
     template <bool Periodic>
@@ -222,6 +228,7 @@ private:
     double time_ = 0.0, angle_ = 0.0;
     std::int64_t steps_ = 0, rebuilds_ = 0, nextId_ = 0;
     bool rebuildPending_ = true, forcesValid_ = false;
+    bool halfKicked_ = false;  // restored from a compact checkpoint: the next step starts at its drift
     double maxOverlapSeen_ = 0.0;
     int grainOrder_ = 1;
 

@@ -1,0 +1,107 @@
+"""The compact checkpoint (NativeEngine.state(compact=True), Simulation::saveState): the state
+half a kick into the next step — velocities v + (dt/2) F/m and spins ω + (dt/2) T/I computed
+as that step's first half kick computes them — without forces and torques. Restored, the
+next step drifts, evaluates the forces and kicks: the trajectory is the uninterrupted one bit
+for bit, whenever the checkpoint is taken (also on the step of a list rebuild), at any thread
+count, with plates or periodic, and again through a second checkpoint taken before a step."""
+import numpy as np
+import pytest
+
+from drumdem import stages
+from drumdem.config import RunConfig
+from drumdem.engine import NativeEngine
+
+FORCE_KEYS = {"fx", "fy", "fz", "tx", "ty", "tz"}
+
+
+def _turning_drum(periodic=False):
+    cfg = RunConfig({"run": {"name": "compact", "seed": 5},
+                     "drum": {"R_over_d": 6, "L_over_d": 4, "omega": 2.0, "periodic": periodic},
+                     "time": {"stiffness": 0.1}})
+    eng = NativeEngine(cfg, 1)
+    stages.fill(eng, cfg)
+    stages.settle(eng, stages.settle_limit(cfg), 0.02, 0.2)
+    stages.spin(eng, cfg["drum"]["omega"])
+    eng.step(1500)  # flowing
+    return cfg, eng.state()
+
+
+@pytest.fixture(scope="module", params=["plates", "periodic"])
+def drum(request):
+    return _turning_drum(periodic=request.param == "periodic")
+
+
+def _engine(cfg, state, threads=1):
+    e = NativeEngine(cfg, threads)
+    e.set_omega(cfg["drum"]["omega"])
+    e.restore(state)
+    e.set_omega(cfg["drum"]["omega"])
+    return e
+
+
+def _same(a, b):
+    return (np.array_equal(a.positions(), b.positions()) and np.array_equal(a.velocities(), b.velocities())
+            and np.array_equal(a.angular_velocities(), b.angular_velocities()))
+
+
+def test_compact_state_has_no_forces_and_is_smaller(drum):
+    cfg, st = drum
+    e = _engine(cfg, st)
+    full, compact = e.state(), e.state(compact=True)
+    assert FORCE_KEYS <= set(full) and not FORCE_KEYS & set(compact)
+    assert compact["half_kicked"][0] == 1.0 and "half_kicked" not in full
+    per_grain = sum(v.size for k, v in compact.items() if v.size == len(e.positions()))
+    full_per_grain = sum(v.size for k, v in full.items() if v.size == len(e.positions()))
+    assert full_per_grain - per_grain == 6 * len(e.positions())   # the forces and torques
+    assert not np.array_equal(compact["vx"], full["vx"])          # half a kick ahead
+    assert np.array_equal(compact["x"], full["x"])
+
+
+@pytest.mark.parametrize("k", [1, 17, 50, 51, 99])
+def test_resumed_from_a_compact_checkpoint_continues_bit_for_bit(drum, k):
+    cfg, st = drum
+    straight = _engine(cfg, st)
+    straight.step(k + 120)
+    a = _engine(cfg, st)
+    a.step(k)
+    b = _engine(cfg, a.state(compact=True))
+    for _ in range(10):      # in chunks, as a run samples: each step() call continues the last
+        b.step(12)
+    assert _same(straight, b)
+
+
+def test_two_threads_and_a_second_checkpoint_before_stepping(drum):
+    cfg, st = drum
+    straight = _engine(cfg, st)
+    straight.step(200)
+    a = _engine(cfg, st, threads=2)
+    a.step(60)
+    b = _engine(cfg, a.state(compact=True), threads=2)
+    b.diagnostics()                      # read-only for the trajectory, even half a kick ahead
+    c = _engine(cfg, b.state(compact=True))   # saved again before any step: the same state
+    assert all(np.array_equal(v, b.state(compact=True)[k]) for k, v in c.state(compact=True).items())
+    c.step(40)
+    d = _engine(cfg, c.state(compact=True))   # a second compact checkpoint, after steps
+    d.step(50)
+    d.step(50)
+    assert _same(straight, d)
+
+
+def test_full_checkpoints_still_continue_bit_for_bit(drum):
+    """The end-of-step state with forces (format 2, the runs started before): unchanged."""
+    cfg, st = drum
+    straight = _engine(cfg, st)
+    straight.step(150)
+    a = _engine(cfg, st)
+    a.step(40)
+    b = _engine(cfg, a.state())
+    b.step(110)
+    assert _same(straight, b)
+
+
+def test_a_bad_half_kicked_flag_is_refused(drum):
+    cfg, st = drum
+    e = _engine(cfg, st)
+    bad = {**e.state(compact=True), "half_kicked": np.array([0.5])}
+    with pytest.raises(ValueError, match="half_kicked"):
+        _engine(cfg, bad)
