@@ -82,3 +82,22 @@ def kill_at_checkpoint(proc, out, min_chunk=1, timeout=300.0, poll=0.05):
         proc.kill()
     proc.wait()
     return meta
+
+
+def turning_drum(name, seed, periodic=False, flow_steps=2000):
+    """(config, engine) of a small drum (R = 6 d, L = 4 d, Ω = 2 rad/s, s = 0.1) filled,
+    settled, turned and run ``flow_steps`` steps into its flow: grains move against each
+    other, contacts slide and stick (one thread)."""
+    from drumdem import stages
+    from drumdem.config import RunConfig
+    from drumdem.engine import NativeEngine
+
+    cfg = RunConfig({"run": {"name": name, "seed": seed},
+                     "drum": {"R_over_d": 6, "L_over_d": 4, "omega": 2.0, "periodic": periodic},
+                     "time": {"stiffness": 0.1}})
+    eng = NativeEngine(cfg, 1)
+    stages.fill(eng, cfg)
+    stages.settle(eng, stages.settle_limit(cfg), 0.02, 0.2)
+    stages.spin(eng, cfg["drum"]["omega"])
+    eng.step(flow_steps)
+    return cfg, eng

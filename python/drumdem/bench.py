@@ -278,16 +278,10 @@ def checkpoint_state(folder) -> tuple[RunConfig, dict, dict]:
     """(config, engine state, checkpoint metadata) of a run folder's checkpoint, to time the
     engine on that run's own state (``./drumdem bench --from``). Read as data only; InputError
     naming the folder for a folder that is not a checkpointed run of its config.json."""
-    from .errors import InputError
-    from .progress import checkpointed_run
+    from .progress import checkpointed_run, engine_state
 
     cfg, meta, _ = checkpointed_run(folder, "--from")
-    folder = Path(folder)
-    with np.load(folder / "checkpoint.npz", allow_pickle=False) as z:
-        state = {k[len("engine_"):]: z[k] for k in z.files if k.startswith("engine_")}
-    if not state:
-        raise InputError("--from", str(folder), "its checkpoint holds no engine state")
-    return cfg, state, meta
+    return cfg, engine_state(folder, "--from"), meta
 
 
 def machine() -> dict:

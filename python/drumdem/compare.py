@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .config import flatten
 from .fileio import get_path, number_or_none
 from .measure import bed_rotation_rate_field
 from .metrics import COLLAPSE_X_MAX, _common_grid, _on_grid, shape_metrics
@@ -103,7 +104,6 @@ def group_difference(ref: list[RunSummary], other: list[RunSummary], *, x_max=CO
 # ---------------------------------------------------------------------------------------
 # Finished run folders against each other (``./drumdem compare``).
 
-RECORDED_SHAPE = ("S", "mean_slope", "slope_foot", "slope_top", "asymmetry", "a3")  # run.json results.shape
 NOT_A_SETTING = ("run.name",)   # differs between any two runs; says nothing of what made them
 
 
@@ -149,28 +149,16 @@ def load_finished_run(folder) -> FinishedRun:
     summary = run_summary(folder.name, folder, record, profile)
     shape = get_path(record, "results", "shape") or {}
     errors = {}
-    for k in RECORDED_SHAPE:
+    for k in SCALARS:   # the shape numbers' block errors (run.json results.shape); NaN for the others
         errors[k] = _finite(get_path(shape, k, "error"))
     errors["omega_bed_over_omega"] = _finite(get_path(record, "results", "bed_rotation", "over_omega_error"))
-    errors["max_overlap_over_d"] = math.nan
     return FinishedRun(folder, record, summary, errors)
-
-
-def _flat_config(cfg, prefix=""):
-    out = {}
-    for k, v in (cfg or {}).items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict) and v:
-            out.update(_flat_config(v, key + "."))
-        else:
-            out[key] = v
-    return out
 
 
 def config_differences(runs: list[FinishedRun]) -> dict:
     """The resolved-config keys (dotted) whose values are not the same in every run, with
     each run's value (None where a run's config lacks the key); ``run.name`` left out."""
-    flats = [_flat_config(r.record.get("config")) for r in runs]
+    flats = [dict(flatten(r.record.get("config") or {})) for r in runs]
     keys = sorted(set().union(*flats))
     return {k: [f.get(k) for f in flats] for k in keys
             if k not in NOT_A_SETTING and any(f.get(k) != flats[0].get(k) for f in flats)}

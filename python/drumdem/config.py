@@ -275,6 +275,20 @@ def nest(key: str, value) -> dict:
     return out
 
 
+def flatten(table: dict, prefix="") -> list[tuple[str, Any]]:
+    """{"drum": {"L_over_d": [..]}} or {"drum.L_over_d": [..]} → [("drum.L_over_d", [..])].
+    (A bare dotted TOML key makes nested tables, a quoted one does not: both are accepted.)
+    The inverse of :func:`nest`, table by table; an empty table gives no key."""
+    out = []
+    for k, v in table.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.extend(flatten(v, key + "."))
+        else:
+            out.append((key, v))
+    return out
+
+
 def deep_update(base: dict, upd: dict) -> dict:
     for k, v in upd.items():
         if isinstance(v, dict) and isinstance(base.get(k), dict):

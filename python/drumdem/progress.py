@@ -6,13 +6,27 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 
 from .measurements import SERIES_KEYS
 from .metrics import block_mean, steady_state
 
-__all__ = ["read_checkpoint", "checkpointed_run", "run_progress", "progress_numbers", "segment_rate", "so_far"]
+__all__ = ["read_checkpoint", "checkpointed_run", "engine_state", "samples_done", "rotations_done",
+           "run_progress", "progress_numbers", "segment_rate", "so_far"]
+
+ROTATING = ("spin", "window")
+
+
+def samples_done(meta) -> int:
+    """Samples (chunks) of the rotating phase a checkpoint's metadata has done (0 before it)."""
+    return meta.get("chunk", 0) if meta.get("phase") in ROTATING else 0
+
+
+def rotations_done(meta, config) -> float:
+    """Rotations of the rotating phase done at a checkpoint."""
+    return samples_done(meta) / config["protocol"]["samples_per_rotation"]
 
 
 def read_checkpoint(folder):
@@ -29,13 +43,11 @@ def read_checkpoint(folder):
         return str(err)
 
 
-def checkpointed_run(folder, key):
+def checkpointed_run(folder, key, loaded=None):
     """(config, meta, series) of a run folder with a checkpoint of its own config.json (the
     folder of a run in flight or interrupted); InputError under ``key`` (the option naming
     the folder) for anything else: no folder, no or another config, no or an unreadable
-    checkpoint."""
-    from pathlib import Path
-
+    checkpoint. ``loaded``: what read_checkpoint gave, when the caller read it already."""
     from .config import RunConfig
     from .errors import InputError
 
@@ -49,7 +61,7 @@ def checkpointed_run(folder, key):
         config = RunConfig(json.loads(cj.read_text(encoding="utf-8"))["config"])
     except (ValueError, KeyError, TypeError) as err:
         raise InputError(key, str(cj), f"not a run's config.json ({err})") from None
-    loaded = read_checkpoint(folder)
+    loaded = read_checkpoint(folder) if loaded is None else loaded
     if loaded is None:
         raise InputError(key, str(folder), "no checkpoint.npz" + (" (a finished run: run.json holds its results)"
                                                                   if (folder / "run.json").is_file() else " yet"))
@@ -60,6 +72,22 @@ def checkpointed_run(folder, key):
         raise InputError(key, str(folder), f"its checkpoint (hash {meta['config_hash']}) is not of its "
                                            f"config.json (hash {config.hash()})")
     return config, meta, series
+
+
+def engine_state(folder, key) -> dict:
+    """The engine's arrays of a run folder's checkpoint (``engine_<name>`` → name), read as
+    data; InputError under ``key`` when it holds none or cannot be read."""
+    from .errors import InputError
+
+    path = Path(folder) / "checkpoint.npz"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            state = {k[len("engine_"):]: z[k] for k in z.files if k.startswith("engine_")}
+    except (OSError, ValueError, KeyError) as err:
+        raise InputError(key, str(path), f"unreadable checkpoint ({err})") from None
+    if not state:
+        raise InputError(key, str(path), "its checkpoint holds no engine state")
+    return state
 
 
 def run_progress(folder, config, loaded=None) -> str | None:
@@ -76,8 +104,8 @@ def run_progress(folder, config, loaded=None) -> str | None:
     pr = config["protocol"]
     total = round(pr["transient_rotations"] * pr["samples_per_rotation"]) + \
         max(1, round(pr["window_rotations"] * pr["samples_per_rotation"]))
-    done = meta.get("chunk", 0) if meta.get("phase") in ("spin", "window") else 0
-    rot = done / pr["samples_per_rotation"]
+    done = samples_done(meta)
+    rot = rotations_done(meta, config)
     wall = sum(v for v in (meta.get("timings") or {}).values() if isinstance(v, (int, float)))
     spin = (meta.get("timings") or {}).get("rotate", 0.0)
     left = (total - done) * spin / done / 3600 if done else None
@@ -103,7 +131,7 @@ def progress_numbers(folder, config, loaded=None) -> tuple[float, float | None, 
     meta = loaded[0]
     pr = config["protocol"]
     rotations = pr["transient_rotations"] + pr["window_rotations"]
-    done = meta.get("chunk", 0) / pr["samples_per_rotation"] if meta.get("phase") in ("spin", "window") else 0.0
+    done = rotations_done(meta, config)
     now = segment_rate(meta, config)
     steps_per_rot = config.cost()["steps_per_rotation"]
     per_s = None

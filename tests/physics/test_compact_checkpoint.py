@@ -7,22 +7,15 @@ count, with plates or periodic, and again through a second checkpoint taken befo
 import numpy as np
 import pytest
 
-from drumdem import stages
-from drumdem.config import RunConfig
 from drumdem.engine import NativeEngine
+
+from _shared import turning_drum
 
 FORCE_KEYS = {"fx", "fy", "fz", "tx", "ty", "tz"}
 
 
 def _turning_drum(periodic=False):
-    cfg = RunConfig({"run": {"name": "compact", "seed": 5},
-                     "drum": {"R_over_d": 6, "L_over_d": 4, "omega": 2.0, "periodic": periodic},
-                     "time": {"stiffness": 0.1}})
-    eng = NativeEngine(cfg, 1)
-    stages.fill(eng, cfg)
-    stages.settle(eng, stages.settle_limit(cfg), 0.02, 0.2)
-    stages.spin(eng, cfg["drum"]["omega"])
-    eng.step(1500)  # flowing
+    cfg, eng = turning_drum("compact", 5, periodic, flow_steps=1500)
     return cfg, eng.state()
 
 
@@ -36,6 +29,13 @@ def _engine(cfg, state, threads=1):
     e.set_omega(cfg["drum"]["omega"])
     e.restore(state)
     e.set_omega(cfg["drum"]["omega"])
+    return e
+
+
+def _stepped(cfg, state, n, threads=1):
+    """A new engine on ``state``, ``n`` steps on."""
+    e = _engine(cfg, state, threads)
+    e.step(n)
     return e
 
 
@@ -60,10 +60,8 @@ def test_compact_state_has_no_forces_and_is_smaller(drum):
 @pytest.mark.parametrize("k", [1, 17, 50, 51, 99])
 def test_resumed_from_a_compact_checkpoint_continues_bit_for_bit(drum, k):
     cfg, st = drum
-    straight = _engine(cfg, st)
-    straight.step(k + 120)
-    a = _engine(cfg, st)
-    a.step(k)
+    straight = _stepped(cfg, st, k + 120)
+    a = _stepped(cfg, st, k)
     b = _engine(cfg, a.state(compact=True))
     for _ in range(10):      # in chunks, as a run samples: each step() call continues the last
         b.step(12)
@@ -72,10 +70,8 @@ def test_resumed_from_a_compact_checkpoint_continues_bit_for_bit(drum, k):
 
 def test_two_threads_and_a_second_checkpoint_before_stepping(drum):
     cfg, st = drum
-    straight = _engine(cfg, st)
-    straight.step(200)
-    a = _engine(cfg, st, threads=2)
-    a.step(60)
+    straight = _stepped(cfg, st, 200)
+    a = _stepped(cfg, st, 60, threads=2)
     b = _engine(cfg, a.state(compact=True), threads=2)
     b.diagnostics()                      # read-only for the trajectory, even half a kick ahead
     c = _engine(cfg, b.state(compact=True))   # saved again before any step: the same state
@@ -90,10 +86,8 @@ def test_two_threads_and_a_second_checkpoint_before_stepping(drum):
 def test_full_checkpoints_still_continue_bit_for_bit(drum):
     """The end-of-step state with forces (format 2, the runs started before): unchanged."""
     cfg, st = drum
-    straight = _engine(cfg, st)
-    straight.step(150)
-    a = _engine(cfg, st)
-    a.step(40)
+    straight = _stepped(cfg, st, 150)
+    a = _stepped(cfg, st, 40)
     b = _engine(cfg, a.state())
     b.step(110)
     assert _same(straight, b)

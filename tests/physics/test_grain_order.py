@@ -7,21 +7,13 @@ order it was made in; the fingerprint that guards a resume depends on the order.
 import numpy as np
 import pytest
 
-from drumdem import stages
-from drumdem.config import RunConfig
 from drumdem.engine import NativeEngine
+
+from _shared import turning_drum
 
 
 def _turning_drum(periodic=False):
-    cfg = RunConfig({"run": {"name": "order", "seed": 3},
-                     "drum": {"R_over_d": 6, "L_over_d": 4, "omega": 2.0, "periodic": periodic},
-                     "time": {"stiffness": 0.1}})
-    eng = NativeEngine(cfg, 1)
-    stages.fill(eng, cfg)
-    stages.settle(eng, stages.settle_limit(cfg), 0.02, 0.2)
-    stages.spin(eng, cfg["drum"]["omega"])
-    eng.step(2000)  # flowing: grains move against each other, contacts slide and stick
-    return cfg, eng
+    return turning_drum("order", 3, periodic)
 
 
 @pytest.fixture(scope="module")

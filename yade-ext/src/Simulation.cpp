@@ -643,16 +643,23 @@ void Simulation::computeForcesImpl() {
     maxOverlapSeen_ = std::max(maxOverlapSeen_, worst);
 }
 
-// One grain's half kick (steps 1 and 5): v += F/m h, ω += T/I h (ω held at 0 if blocked).
-inline void Simulation::kickGrain(std::size_t i, double h, bool rot) {
+// Grain i's half kick (steps 1 and 5) applied to (v, ω): v += F/m h, ω += T/I h (ω held at
+// 0 if blocked). One expression for the step and for a compact checkpoint, which must give
+// the next step's first half kick bit for bit.
+inline void Simulation::halfKick(std::size_t i, double h, bool rot, double& vx, double& vy, double& vz,
+                                 double& wx, double& wy, double& wz) const {
     const double a = h * invM_[i];
-    vx_[i] += a * fx_[i]; vy_[i] += a * fy_[i]; vz_[i] += a * fz_[i];
+    vx += a * fx_[i]; vy += a * fy_[i]; vz += a * fz_[i];
     if (rot) {
         const double b = h * invI_[i];
-        wx_[i] += b * tx_[i]; wy_[i] += b * ty_[i]; wz_[i] += b * tz_[i];
+        wx += b * tx_[i]; wy += b * ty_[i]; wz += b * tz_[i];
     } else {
-        wx_[i] = wy_[i] = wz_[i] = 0.0;
+        wx = wy = wz = 0.0;
     }
+}
+
+inline void Simulation::kickGrain(std::size_t i, double h, bool rot) {
+    halfKick(i, h, rot, vx_[i], vy_[i], vz_[i], wx_[i], wy_[i], wz_[i]);
 }
 
 void Simulation::kick(double h) {
@@ -871,28 +878,17 @@ std::vector<double> Simulation::contacts() {
 std::map<std::string, std::vector<double>> Simulation::saveState(bool compact) const {
     std::map<std::string, std::vector<double>> s;
     s["x"] = x_; s["y"] = y_; s["z"] = z_;
+    s["vx"] = vx_; s["vy"] = vy_; s["vz"] = vz_;
+    s["wx"] = wx_; s["wy"] = wy_; s["wz"] = wz_;
     const bool halfKickedOut = halfKicked_ || (compact && forcesValid_);
     if (halfKickedOut) {
-        s["vx"] = vx_; s["vy"] = vy_; s["vz"] = vz_;
-        s["wx"] = wx_; s["wy"] = wy_; s["wz"] = wz_;
-        if (!halfKicked_) {  // the next step's first half kick, the same operations as kickGrain
-            const double h = 0.5 * p_.dt;
-            const bool rot = !p_.blockRotations;
-            for (std::size_t i = 0; i < size(); ++i) {
-                const double a = h * invM_[i];
-                s["vx"][i] += a * fx_[i]; s["vy"][i] += a * fy_[i]; s["vz"][i] += a * fz_[i];
-                if (rot) {
-                    const double b = h * invI_[i];
-                    s["wx"][i] += b * tx_[i]; s["wy"][i] += b * ty_[i]; s["wz"][i] += b * tz_[i];
-                } else {
-                    s["wx"][i] = s["wy"][i] = s["wz"][i] = 0.0;
-                }
-            }
+        if (!halfKicked_) {  // the next step's first half kick, as that step computes it
+            auto &vx = s["vx"], &vy = s["vy"], &vz = s["vz"], &wx = s["wx"], &wy = s["wy"], &wz = s["wz"];
+            for (std::size_t i = 0; i < size(); ++i)
+                halfKick(i, 0.5 * p_.dt, !p_.blockRotations, vx[i], vy[i], vz[i], wx[i], wy[i], wz[i]);
         }
         s["half_kicked"] = {1.0};
     } else {
-        s["vx"] = vx_; s["vy"] = vy_; s["vz"] = vz_;
-        s["wx"] = wx_; s["wy"] = wy_; s["wz"] = wz_;
         s["fx"] = fx_; s["fy"] = fy_; s["fz"] = fz_;
         s["tx"] = tx_; s["ty"] = ty_; s["tz"] = tz_;
     }

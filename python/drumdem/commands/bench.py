@@ -121,12 +121,24 @@ def measured_rate(seconds=0.3) -> float:
             return eng.n * n / sec
 
 
-def _bench_from_run(args, note):
-    """--from RUN_FOLDER: the native engine on that run's checkpointed state, at each thread count."""
+def _thread_counts(args):
+    """--threads (each >= 1), default 1 and every core."""
     import os
 
+    from ..errors import InputError
+
+    threads = args.threads or sorted({1, len(os.sched_getaffinity(0))})
+    for t in threads:
+        if t < 1:
+            raise InputError("--threads", t, "must be >= 1")
+    return threads
+
+
+def _bench_from_run(args):
+    """--from RUN_FOLDER: the native engine on that run's checkpointed state, at each thread count."""
     from ..bench import bench_native, checkpoint_state, machine
     from ..errors import InputError
+    from ..progress import rotations_done
 
     clash = [f for f, v in (("--case", args.case != "bench"), ("--R", args.R is not None), ("--L", args.L is not None),
                             ("--omega", args.omega is not None), ("--n", args.n is not None),
@@ -134,14 +146,10 @@ def _bench_from_run(args, note):
                             ("--backend", args.backend != "native")) if v]
     if clash:
         raise InputError("--from", args.from_run, f"times the run's own drum: not with {', '.join(clash)}")
-    threads = args.threads or sorted({1, len(os.sched_getaffinity(0))})
-    for t in threads:
-        if t < 1:
-            raise InputError("--threads", t, "must be >= 1")
+    threads = _thread_counts(args)
     cfg, state, meta = checkpoint_state(args.from_run)
     d = cfg.derived()
-    pr = cfg["protocol"]
-    rot = meta.get("chunk", 0) / pr["samples_per_rotation"] if meta.get("phase") in ("spin", "window") else 0.0
+    rot = rotations_done(meta, cfg)
     head = (f"run {args.from_run} at {rot:.2f} rotation ({meta.get('phase')}): N = {d['N']}, R = "
             f"{cfg['drum']['R_over_d']:g} d, L = {cfg['drum']['L_over_d']:g} d, Ω = {cfg['drum']['omega']:g} rad/s, "
             f"s = {cfg['time']['stiffness']:g}, dt = {d['dt']:.3g} s, its own grain order, {args.steps} steps after 200")
@@ -168,8 +176,6 @@ def _bench_from_run(args, note):
 
 
 def main(args):
-    import os
-
     from dataclasses import replace
 
     from ..bench import (CACHE, CASES, bench_native, cache_path, machine, preparation_estimate, prepared_state,
@@ -186,17 +192,13 @@ def main(args):
     if args.n is not None and args.L is not None:
         raise InputError("--n", args.n, f"and --L {args.L:g} both set the drum length: give one of them")
     if args.from_run is not None:
-        return _bench_from_run(args, note)
+        return _bench_from_run(args)
     case = _case_from(args)
     custom = case != CASES["bench"]
     if custom and args.backend != "native":
         raise InputError("--backend", args.backend, "the YADE and LAMMPS benches time the default case only: "
                          "--case, --R, --L and --omega need --backend native")
-    cores = len(os.sched_getaffinity(0))
-    threads = args.threads or sorted({1, cores})
-    for t in threads:
-        if t < 1:
-            raise InputError("--threads", t, "must be >= 1")
+    threads = _thread_counts(args)
     lengths_text = args.lengths if args.lengths is not None else ("" if custom else "5,10,20,40")
     try:
         lengths = [float(v) for v in lengths_text.split(",") if v.strip()]

@@ -26,35 +26,39 @@ def register(subparsers):
     p.set_defaults(func=run)
 
 
-def load_state(folder: Path):
+def load_state(folder: Path, loaded=None):
     """(config, meta, series, arrays) of a run folder's checkpoint, or InputError naming
-    what is missing. ``arrays``: positions, velocities, radii, kinds, ids of the grains."""
-    from ..progress import checkpointed_run
+    what is missing. ``arrays``: positions, velocities, radii, kinds, ids of the grains (the
+    velocities of a compact checkpoint are half a kick ahead: ~1e-6 of a flowing grain's).
+    ``loaded``: what read_checkpoint gave, when the caller read it already."""
+    from ..progress import checkpointed_run, engine_state
 
-    config, meta, series = checkpointed_run(folder, "folder")
+    config, meta, series = checkpointed_run(folder, "folder", loaded)
+    st = engine_state(folder, "folder")
     try:
-        with np.load(folder / "checkpoint.npz", allow_pickle=False) as z:
-            col = {k: np.asarray(z[f"engine_{k}"], float) for k in ("x", "y", "z", "vx", "vy", "vz", "r")}
-            kinds = np.asarray(z["engine_kind"]).astype(np.int32) if "engine_kind" in z.files else None
-            ids = np.asarray(z["engine_id"]).astype(np.int64) if "engine_id" in z.files else None
-    except (OSError, ValueError, KeyError) as err:
+        arrays = {"positions": np.column_stack([st["x"], st["y"], st["z"]]).astype(float),
+                  "velocities": np.column_stack([st["vx"], st["vy"], st["vz"]]).astype(float),
+                  "radii": np.asarray(st["r"], float),
+                  "kinds": st["kind"].astype(np.int32) if "kind" in st else None,
+                  "ids": st["id"].astype(np.int64) if "id" in st else None}
+    except KeyError as err:
         raise InputError("folder", str(folder / "checkpoint.npz"), f"no grain state in it ({err})") from None
-    arrays = {"positions": np.column_stack([col["x"], col["y"], col["z"]]),
-              "velocities": np.column_stack([col["vx"], col["vy"], col["vz"]]),
-              "radii": col["r"], "kinds": kinds, "ids": ids}
     return config, meta, series, arrays
 
 
-def peek_run(folder: Path, out: Path, key="--out") -> tuple:
+def peek_run(folder: Path, out: Path, key="--out", loaded=None) -> tuple:
     """Draw a run folder's checkpoint into ``out`` (side_view.png, snapshot.vtu, and with a
-    series timeseries.csv, steady_state.png). Returns (config, result): the phase, rotations,
-    the checkpointed frame's shape numbers and bed rate, the steady-state rotation, the files."""
+    series timeseries.csv, steady_state.png). Returns (config, result, (meta, series)):
+    result holds the phase, rotations, the checkpointed frame's shape numbers and bed rate,
+    the steady-state rotation, the files. ``loaded``: as read_checkpoint gives it, if read."""
     from ..measure import FreeSurfaceProfile, bed_rotation_rate
     from ..measurements import SERIES_KEYS
     from ..metrics import shape_metrics, steady_state
     from ..output import side_view_png, steady_state_png, write_series_csv, write_vtu
 
-    config, meta, series, g = load_state(folder)
+    from ..progress import ROTATING, rotations_done
+
+    config, meta, series, g = load_state(folder, loaded)
     if out.resolve() == folder.resolve():
         raise InputError(key, str(out), "is the run folder itself: peek never writes into a run")
     try:
@@ -69,8 +73,8 @@ def peek_run(folder: Path, out: Path, key="--out") -> tuple:
     omega = meta.get("omega") or config["drum"]["omega"]
     bed = bed_rotation_rate(g["positions"], g["velocities"], g["radii"], R)
     pr = config["protocol"]
-    done = meta.get("chunk", 0) / pr["samples_per_rotation"] if meta.get("phase") in ("spin", "window") else 0.0
-    part = ("settling" if meta.get("phase") not in ("spin", "window") else
+    done = rotations_done(meta, config)
+    part = ("settling" if meta.get("phase") not in ROTATING else
             "transient" if done <= pr["transient_rotations"] else "measured window")
     title = f"{config['run']['name']}\ncheckpoint at {done:.2f} rotation ({part})"
     files = {}
@@ -93,7 +97,7 @@ def peek_run(folder: Path, out: Path, key="--out") -> tuple:
     result = {"folder": str(folder), "phase": meta.get("phase"), "rotations": done, "part": part,
               "shape": shape, "omega_bed_over_omega": bed / omega if omega else None,
               "steady_from_rotations": (steady or {}).get("steady_from_rotations"), "files": files}
-    return config, result
+    return config, result, (meta, series)
 
 
 def run(args):
@@ -101,13 +105,13 @@ def run(args):
 
     folder = Path(args.folder)
     out = Path(args.out) if args.out else Path("peek") / folder.resolve().name
-    config, result = peek_run(folder, out)
+    config, result, loaded = peek_run(folder, out)
     if args.json:
         print(json.dumps(result, allow_nan=True))
         return 0
     shape = result["shape"]
     print(f"peek {folder}: checkpoint at {result['rotations']:.2f} rotation ({result['part']})")
-    prog = run_progress(folder, config)
+    prog = run_progress(folder, config, loaded)
     if prog:
         print("  " + prog.replace("\n         ", "\n  "))
     print(f"  the checkpointed state (one frame, not a mean): mean slope {shape['mean_slope']:.3f}, "

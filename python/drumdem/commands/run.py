@@ -55,7 +55,7 @@ def dry_run_text(config, out, rate) -> str:
              f"(t_c,min/{1 / d['dt_over_t_c_min']:.3g}); tangential bound {d['tangential_bound']}"
              + (f" (γ_t capped on {', '.join(k for k, v in d['tangential'].items() if v['capped'])})"
                 if any(v["capped"] for v in d["tangential"].values()) else ""),
-             f"  e_n per pair: " + ", ".join(f"{k} {v['e_n']:.3f}" for k, v in d["contacts"].items())]
+             "  e_n per pair: " + ", ".join(f"{k} {v['e_n']:.3f}" for k, v in d["contacts"].items())]
     if c["steps_per_rotation"]:
         rot = pr["transient_rotations"] + pr["window_rotations"]
         lines.append(f"  rotating phase: {pr['transient_rotations']:g} rotation(s) discarded + "

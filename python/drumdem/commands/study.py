@@ -92,7 +92,7 @@ def main(args):
                     and loaded[0].get("config_hash") in (None, p.hash):
                 from .peek import peek_run
 
-                _, look = peek_run(folder, root / "peek" / folder.name, key="--peek")
+                _, look, _ = peek_run(folder, root / "peek" / folder.name, key="--peek", loaded=loaded)
                 print(f"         peek: {root / 'peek' / folder.name}/ "
                       f"({', '.join(Path(f).name for f in look['files'].values())})")
             if st in ("done", "conflict"):

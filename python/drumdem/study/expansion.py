@@ -17,9 +17,8 @@ import itertools
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
-from ..config import RunConfig, deep_update, load_toml
+from ..config import RunConfig, deep_update, flatten, load_toml
 from ..errors import InputError
 
 __all__ = ["Study", "StudyPoint", "STUDY_KEYS", "FIGURES", "DEFAULT_FIGURES", "RUN_JSON", "CHECKPOINT"]
@@ -42,19 +41,6 @@ DEFAULT_FIGURES = ("side_views", "fig4_series", "s_vs_lambda", "eq1")
 
 RUN_JSON = "run.json"
 CHECKPOINT = "checkpoint.npz"
-def _flatten(table: dict, prefix="") -> list[tuple[str, Any]]:
-    """{"drum": {"L_over_d": [..]}} or {"drum.L_over_d": [..]} → [("drum.L_over_d", [..])].
-    (A bare dotted TOML key makes nested tables, a quoted one does not: both are accepted.)"""
-    out = []
-    for k, v in table.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.extend(_flatten(v, key + "."))
-        else:
-            out.append((key, v))
-    return out
-
-
 def _format_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -201,7 +187,7 @@ class Study:
         grid = st.get("grid", {})
         if not isinstance(grid, dict):
             raise InputError(f"{where}: study.grid", grid, "must be a table of key = [values]")
-        for key, vals in _flatten(grid):
+        for key, vals in flatten(grid):
             check_list("grid", key, vals)
             axes.append([((key, v),) for v in vals])
         zips = st.get("zip", [])
@@ -211,7 +197,7 @@ class Study:
             raise InputError(f"{where}: study.zip", zips, "must be a table (or [[study.zip]] tables) "
                              "of key = [values], lists of equal length")
         for gi, group in enumerate(zips):
-            items = _flatten(group)
+            items = flatten(group)
             for key, vals in items:
                 check_list("zip", key, vals)
             lengths = {key: len(vals) for key, vals in items}
@@ -280,11 +266,11 @@ class Study:
     def _labels(self, table, grid, zips):
         if not isinstance(table, dict):
             raise InputError(f"{self._where}: study.labels", table, "must be a table")
-        lengths = {k: len(v) for k, v in _flatten(grid)}
+        lengths = {k: len(v) for k, v in flatten(grid)}
         for z in zips:
-            lengths.update({k: len(v) for k, v in _flatten(z)})
+            lengths.update({k: len(v) for k, v in flatten(z)})
         names, per_value = {}, {}
-        for key, lab in _flatten(table):
+        for key, lab in flatten(table):
             if key not in lengths:
                 raise InputError(f"{self._where}: study.labels.{key}", lab,
                                  f"is not a swept key (swept: {', '.join(lengths) or 'none'})")
@@ -300,7 +286,7 @@ class Study:
                                  "must be a name (string) or a list of one label per value")
         # map value → label through the value lists of the grid/zip
         value_labels = {}
-        sources = _flatten(grid) + [kv for z in zips for kv in _flatten(z)]
+        sources = flatten(grid) + [kv for z in zips for kv in flatten(z)]
         for key, vals in sources:
             if key in per_value:
                 value_labels[key] = {(type(v).__name__, v): lab for v, lab in zip(vals, per_value[key])}

@@ -209,6 +209,8 @@ private:
     void computeForcesFlat();
     void kick(double h);
     void kickGrain(std::size_t i, double h, bool rot);
+    void halfKick(std::size_t i, double h, bool rot, double& vx, double& vy, double& vz, double& wx,
+                  double& wy, double& wz) const;
     bool needRebuild();
     void setupGrid(const std::vector<double>& xs, const std::vector<double>& ys,
                    const std::vector<double>& zs);
