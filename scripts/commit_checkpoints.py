@@ -7,7 +7,7 @@ since the last commit (its tracked checkpoint deleted, or an untracked run.json)
 whole folder as the study wrote it (.gitignore keeps the snapshots out). Then one commit whose message says
 where each run is ("<study>/<run> at 0.71 of 2 rotations"). Only one checkpoint per run is
 ever in the tree: the file is rewritten in place, so the history gains one version per
-commit (~127 bytes per grain: 4.8 MB for 38 000 grains) — commit once per sitting.
+commit (~80 bytes per grain: 3.1 MB for 38 000 grains) — commit once per sitting.
 
 --wait first waits until every run that is running (its folder's lock held) has written a
 fresh checkpoint, so the commit loses as little as possible of a run that is about to be

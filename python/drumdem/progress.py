@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .checkpoint_file import engine_arrays
 from .measurements import SERIES_KEYS
 from .metrics import block_mean, steady_state
 
@@ -82,7 +83,7 @@ def engine_state(folder, key) -> dict:
     path = Path(folder) / "checkpoint.npz"
     try:
         with np.load(path, allow_pickle=False) as z:
-            state = {k[len("engine_"):]: z[k] for k in z.files if k.startswith("engine_")}
+            state = engine_arrays(z)
     except (OSError, ValueError, KeyError) as err:
         raise InputError(key, str(path), f"unreadable checkpoint ({err})") from None
     if not state:

@@ -25,7 +25,6 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import hashlib
-import io
 import json
 import math
 import os
@@ -42,9 +41,9 @@ import numpy as np
 
 from . import __version__
 from .config import G, RunConfig, check_threads
-from . import stages
+from . import checkpoint_file, stages
 from .engine import Engine, health_from_arrays
-from .errors import InputError, RunError, WriteError, os_cause
+from .errors import InputError, RunError
 from .measure import frame_metrics
 from .measurements import (SERIES_KEYS, CheckpointFieldError, FlowMeasurement, ProfileMeasurement,
                            Sample, SeriesMeasurement)
@@ -57,12 +56,13 @@ from .hugepages import describe as describe_hugepages
 
 PHASES = ("fill", "settle", "spin", "window", "done")
 CHECKPOINT = "checkpoint.npz"
-# plain arrays + JSON, no pickle. 3: while the drum turns, the native engine's compact state
-# (half a kick into the next step, no forces or torques: 0.68 of the size); 2: the end-of-step
-# state with forces (read as ever: runs started before continue through it); 1 was the pickled
-# measurement state
-CHECKPOINT_VERSION = 3
-CHECKPOINT_VERSIONS_READ = (2, 3)
+# plain arrays + JSON, no pickle (drumdem.checkpoint_file). 4: format 3's arrays, the engine's
+# stored losslessly packed (0.83 of the size); 3: while the drum turns, the native engine's
+# compact state (half a kick into the next step, no forces or torques: 0.68 of format 2's
+# size); 2: the end-of-step state with forces (read as ever: runs started before continue
+# through it); 1 was the pickled measurement state
+CHECKPOINT_VERSION = 4
+CHECKPOINT_VERSIONS_READ = (2, 3, 4)
 LOCK = ".lock"
 RUN_FILES = ("config.json", "run.json", CHECKPOINT)  # a folder holding one of these is a run folder
 # The run guard (DrumRun._guard) stops a run whose state is broken: a NaN/inf, a grain centre
@@ -170,33 +170,6 @@ def machine_info() -> dict:
 # atomic files
 
 _atomic_json = write_json
-
-
-def _save_npz(path: Path, arrays: dict):
-    """Write a checkpoint atomically (a temporary file beside it, fsynced, renamed over it).
-    Whatever fails (a full disk: ENOSPC), the temporary file is removed and the previous
-    checkpoint is left as it was: WriteError, one line naming the path and the cause."""
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    # the archive is made in memory (its size: the file's), then written in one go: zipfile
-    # never holds the file, so a failed write leaves no half-closed ZipFile behind to print
-    # 'I/O operation on closed file' at exit
-    buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)   # ~127 bytes per grain (half of the raw arrays)
-    try:
-        with open(tmp, "wb") as fh:
-            fh.write(buf.getbuffer())
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as err:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        cause = os_cause(err)
-        if cause is not None:
-            raise WriteError(path, cause, kept=path.exists()) from err
-        raise
 
 
 # ----------------------------------------------------------------------------------------
@@ -369,7 +342,7 @@ class DrumRun:
         arrays["meta"] = np.frombuffer(json.dumps(meta, default=_jsonable).encode(), dtype=np.uint8)
         for m in measurements:
             m.save(arrays)
-        _save_npz(self.out / CHECKPOINT, arrays)
+        checkpoint_file.write(self.out / CHECKPOINT, arrays)
         self._last_ckpt = now
         self._last_good = (state["phase"], engine.time)
 
@@ -407,7 +380,7 @@ class DrumRun:
                     raise InputError("--resume", str(self.out),
                                      "the checkpoint was made by a different config (hash "
                                      f"{meta['config_hash']} vs {self.config.hash()})")
-                engine_state = {k[len("engine_"):]: z[k] for k in files if k.startswith("engine_")}
+                engine_state = checkpoint_file.engine_arrays(z)   # packed arrays restored bit for bit
                 for k, a in engine_state.items():
                     if not np.issubdtype(a.dtype, np.number):
                         raise refuse(f"engine array '{k}' is not numeric")

@@ -8,6 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
+from drumdem import checkpoint_file
 from drumdem.config import RunConfig
 from drumdem.protocol import CHECKPOINT, DrumRun, make_engine
 
@@ -31,8 +32,7 @@ def test_committed_checkpoint_loads_and_saves_back_the_same_arrays(path, tmp_pat
     engine = make_engine(cfg, 1)
     measurements = run._measurement_list(*run._measures)
     meta = run._load_checkpoint(engine, measurements)
-    with np.load(folder / CHECKPOINT, allow_pickle=False) as z:
-        original = {k: z[k] for k in z.files}
+    original = checkpoint_file.read(folder / CHECKPOINT)   # packed arrays unpacked
     # engine and measurement state as restored, in the checkpoint's own keys and layout
     arrays = {f"engine_{k}": v for k, v in engine.state().items()}
     for m in measurements:

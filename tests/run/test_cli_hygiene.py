@@ -12,7 +12,7 @@ import importlib.util
 import numpy as np
 import pytest
 
-from drumdem import protocol
+from drumdem import checkpoint_file, protocol
 from drumdem.config import RunConfig
 from drumdem.errors import InputError
 
@@ -201,7 +201,7 @@ def test_result_files_honour_the_umask(tmp_path, mask, mode):
             f.write("x\n")
         with atomic_open(tmp_path / "b.png", "wb") as f:
             f.write(b"x")
-        protocol._save_npz(tmp_path / "c.npz", {"a": np.zeros(3)})
+        checkpoint_file.write(tmp_path / "c.npz", {"a": np.zeros(3)})
     finally:
         os.umask(old)
     for name in ("a.csv", "b.png", "c.npz"):

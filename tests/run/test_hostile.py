@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drumdem import checkpoint_file
 from drumdem.config import RunConfig, max_threads
 from drumdem.engine import NativeEngine
 from drumdem.errors import InputError, RunError
@@ -64,8 +65,8 @@ def sha(path):
 
 
 def checkpoint_meta(path):
-    with np.load(path, allow_pickle=False) as z:
-        return json.loads(bytes(z["meta"]).decode()), {k: z[k] for k in z.files if k.startswith("engine_")}
+    arrays = checkpoint_file.read(path)
+    return json.loads(bytes(arrays["meta"]).decode()), {k: v for k, v in arrays.items() if k.startswith("engine_")}
 
 
 # ------------------------------------------------------------------------------------------
@@ -247,7 +248,7 @@ FULL_DISK = r"""
 import errno, hashlib, io, os, sys
 sys.path.insert(0, sys.argv[1])
 mode, n_fail, out = sys.argv[2], int(sys.argv[3]), sys.argv[4]
-import drumdem.protocol as P
+import drumdem.checkpoint_file as C
 
 def enospc():
     return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
@@ -269,7 +270,7 @@ if mode == "checkpoint":        # the n-th checkpoint meets a disk that fills up
                     f.write(hashlib.sha256(real_open(ck, "rb").read()).hexdigest() if os.path.exists(ck) else "")
                 return FullDisk(path, "w")
         return real_open(path, mode, *a, **k)
-    P.open = fake_open          # the module global shadows the builtin in drumdem.protocol
+    C.open = fake_open          # the module global shadows the builtin in drumdem.checkpoint_file
 elif mode == "runjson":         # writing run.json: the data do not reach the disk (fsync)
     real_fsync = os.fsync
     def fsync(fd):

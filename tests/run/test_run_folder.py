@@ -11,6 +11,7 @@ import time
 import numpy as np
 import pytest
 
+from drumdem import checkpoint_file
 from drumdem.config import RunConfig
 from drumdem.errors import InputError
 from drumdem.protocol import DrumRun
@@ -43,11 +44,9 @@ def _copy(src, tmp_path):
 
 
 def _rewrite(path, change):
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
+    arrays = checkpoint_file.read(path)      # the arrays as the engine gave them (unpacked)
     change(arrays)
-    with open(path, "wb") as fh:
-        np.savez(fh, **arrays)
+    checkpoint_file.write(path, arrays)
 
 
 def _resume(out):
@@ -77,7 +76,7 @@ def test_checkpoint_holds_no_pickle(interrupted):
         for k in z.files:
             assert z[k].dtype != object, k       # loads without pickle: plain arrays only
         meta = json.loads(bytes(z["meta"]).decode())
-    assert meta["checkpoint_version"] == 3 and meta["fingerprint"]
+    assert meta["checkpoint_version"] == 4 and meta["fingerprint"]
     # taken while the drum turns: the compact state (half a kick ahead, no forces or torques)
     assert meta["phase"] in ("spin", "window")
     with np.load(interrupted / "checkpoint.npz", allow_pickle=False) as z:
@@ -115,6 +114,7 @@ def test_malicious_checkpoint_runs_nothing(interrupted, tmp_path, how):
     ("huge_id", "permutation"),
     ("short_scalars", "scalars"),
     ("meta_not_object", "JSON object"),
+    ("packing_lies", "packing record"),
 ])
 def test_corrupt_checkpoint_refused_in_one_line(interrupted, tmp_path, damage, word):
     out = _copy(interrupted, tmp_path)
@@ -122,6 +122,14 @@ def test_corrupt_checkpoint_refused_in_one_line(interrupted, tmp_path, damage, w
     if damage == "truncate":
         data = path.read_bytes()
         path.write_bytes(data[: len(data) // 2])
+    elif damage == "packing_lies":   # the packing record names a length the stored bytes do not have
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        record = json.loads(bytes(arrays["packing"]).decode())
+        record["engine_vx"]["n"] += 1
+        arrays["packing"] = np.frombuffer(json.dumps(record).encode(), np.uint8)
+        with open(path, "wb") as fh:
+            np.savez(fh, **arrays)
     else:
         def change(a):
             if damage == "short_array":
