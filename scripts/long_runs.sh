@@ -12,7 +12,7 @@
 # Xeon host, 4 pairs): one run on two threads does 0.77-0.93 (median ~0.90) of the
 # particle-steps of two one-thread runs side by side; in exchange one checkpoint of 38 000
 # grains changes per sitting instead of two, which halves what each sitting's checkpoint
-# commit adds to the repository's history (~5 MB instead of ~10: the history must stay
+# commit adds to the repository's history (~3 MB instead of ~6: the history must stay
 # under 512 MiB packed for the ~40 sittings paper40 still needs), and each run ends in
 # about half the wall time.
 # Then the paper's Fig. 4b (studies/fig4b.toml, 190 476 grains: days of one core). Two study
