@@ -69,7 +69,7 @@ def pack(arrays: Mapping[str, np.ndarray]) -> dict:
     stored as they are; every other array as it is."""
     out, record = {}, {}
     for key, a in arrays.items():
-        a = np.asarray(a)
+        a = np.ascontiguousarray(a) if np.ndim(a) == 1 else np.asarray(a)
         if key == PACKING:
             raise ValueError(f"'{PACKING}' is the packing record's key, not an array's")
         if not key.startswith(ENGINE) or a.ndim != 1 or a.size < MIN_PACKED or a.dtype.str not in _PACKABLE:

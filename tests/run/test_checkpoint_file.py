@@ -34,6 +34,7 @@ def drum_like_state(n=4000, seed=3) -> dict:
     arrays["engine_r"] = np.where(rng.random(n) < 0.5, d / 2, 0.4 * d)
     arrays["engine_id"] = rng.permutation(n).astype(np.float64)
     arrays["engine_count"] = np.arange(n, dtype=np.int64) * 3
+    arrays["engine_wz"] = rng.normal(0, 0.05, 2 * n)[::2]         # a strided view, as a caller may pass
     arrays["engine_scalars"] = rng.random(9)                       # short: stored as it is
     arrays["engine_block"] = rng.random((40, 8))                   # 2-D: stored as it is
     arrays["meta"] = np.frombuffer(json.dumps({"phase": "spin"}).encode(), np.uint8)
