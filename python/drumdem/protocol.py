@@ -57,7 +57,7 @@ from .hugepages import describe as describe_hugepages
 PHASES = ("fill", "settle", "spin", "window", "done")
 CHECKPOINT = "checkpoint.npz"
 # plain arrays + JSON, no pickle (drumdem.checkpoint_file). 4: format 3's arrays, the engine's
-# stored losslessly packed (0.83 of the size); 3: while the drum turns, the native engine's
+# stored losslessly packed (0.845 of format 3 on the Fig. 4a drum); 3: while the drum turns, the native engine's
 # compact state (half a kick into the next step, no forces or torques: 0.68 of format 2's
 # size); 2: the end-of-step state with forces (read as ever: runs started before continue
 # through it); 1 was the pickled measurement state
