@@ -227,3 +227,51 @@ def test_fit_legends_say_unphysical_beside_a_negative_friction():
     assert _frictions(0.45, 0.3) == "μ_i=0.450, μ_w=0.30"
     for mu_i, mu_w in ((-0.61, 1.92), (0.4, -0.2)):
         assert _frictions(mu_i, mu_w).endswith("(unphysical: μ < 0)")
+
+
+def test_a_summary_whose_runs_did_not_change_is_current_and_any_change_makes_it_stale(tmp_path):
+    """A complete study run again must leave its committed summary alone (same numbers, and
+    no new timestamp or last-digit churn from another CPU's BLAS); any change to what the
+    summary is computed from — a run made again, a run missing, a figure file gone, the
+    figures switched on — makes it stale, so the next summary is written afresh."""
+    from drumdem.study import current_summary
+
+    study, root = _fake_study(tmp_path)
+    quiet = lambda *_: None  # noqa: E731
+    written = summarize(study, root, log=quiet)
+    assert written["inputs"] and written["code"]["drumdem"]
+    assert current_summary(study, root) == json.loads((root / "summary.json").read_text())
+    assert current_summary(study, root, figures=False) is None       # asked without figures: another summary
+    run_json = root / study.points[1].folder_name / "run.json"
+    rec = json.loads(run_json.read_text())
+    run_json.write_text(json.dumps(dict(rec, results={"s_index": {"value": 0.5, "error": 0.01}})))
+    assert current_summary(study, root) is None                      # a run made again
+    summarize(study, root, log=quiet)
+    assert current_summary(study, root) is not None
+    (root / written["figures"]["side_views"]["file"]).unlink()
+    assert current_summary(study, root) is None                      # a figure gone
+    summarize(study, root, log=quiet)
+    run_json.unlink()
+    assert current_summary(study, root) is None                      # a run no longer complete
+
+
+def test_the_study_command_leaves_an_up_to_date_summary_alone(tmp_path, capsys):
+    """`drumdem study` on a study whose runs are all complete and unchanged keeps
+    summary.json byte for byte and says so; --only-summary writes it again."""
+    from drumdem.cli import main
+
+    study, root = _fake_study(tmp_path)
+    toml = tmp_path / "fake.toml"
+    toml.write_text('[study]\nname = "fake"\nfigures = ["s_vs_lambda"]\n'
+                    '[study.zip]\n"drum.omega" = [0.4, 0.4, 0.8]\n"run.seed" = [1, 2, 3]\n'
+                    '[drum]\nR_over_d = 8\nL_over_d = 3\n[time]\nstiffness = 0.01\n')
+    args = ["study", str(toml), "--out", str(root), "--no-figures"]
+    assert Study.from_file(toml).points[0].hash == study.points[0].hash
+    assert main(args) == 0
+    first = (root / "summary.json").read_bytes()
+    capsys.readouterr()
+    assert main(args) == 0
+    assert "summary up to date" in capsys.readouterr().out
+    assert (root / "summary.json").read_bytes() == first
+    assert main(args + ["--only-summary"]) == 0
+    assert json.loads((root / "summary.json").read_text())["inputs"] == json.loads(first)["inputs"]

@@ -33,7 +33,8 @@ def register(sub):
                    help="with --dry-run: also draw each run in flight from its checkpoint into "
                         "<study folder>/peek/<run folder>/ (./drumdem peek: side view, series so far)")
     p.add_argument("--only-summary", action="store_true",
-                   help="run nothing; rewrite summary and figures from the complete runs")
+                   help="run nothing; rewrite summary and figures from the complete runs (without "
+                        "it a summary whose runs and study did not change is left as it is)")
     p.add_argument("--no-figures", action="store_true",
                    help="write summary.csv and summary.json only (the same numbers), no PNG")
     p.set_defaults(func=main)
@@ -43,7 +44,8 @@ def main(args):
     from ..config import REFERENCE_RATE, parse_override
     from ..errors import InputError
     from ..progress import progress_numbers, read_checkpoint, run_progress
-    from ..study import Study, lock_holder, point_status, run_study, summarize
+    from ..protocol import code_version
+    from ..study import Study, current_summary, lock_holder, point_status, run_study, summarize
 
     if args.jobs is not None and args.jobs < 1:
         raise InputError("--jobs", args.jobs, "must be >= 1")
@@ -121,7 +123,17 @@ def main(args):
     if not args.only_summary:
         outcomes = run_study(study, root, jobs=args.jobs, threads=args.threads,
                              scheduler=args.scheduler, log=log)
-    summary = summarize(study, root, outcomes, log=log, figures=not args.no_figures)
+    # nothing run, nothing changed since the summary was written: keep it as it is (a complete
+    # study run again, e.g. a chain of studies resumed, leaves its committed results alone)
+    summary = None if args.only_summary else current_summary(study, root, outcomes, figures=not args.no_figures)
+    if summary is not None:
+        log(f"summary up to date (its runs and study unchanged since {summary.get('written')}); "
+            f"--only-summary writes it again")
+        made_by, now = (summary.get("code") or {}).get("git"), code_version().get("git")
+        if made_by != now:
+            log(f"  written by code {made_by}, this is {now}: --only-summary recomputes it with this code")
+    else:
+        summary = summarize(study, root, outcomes, log=log, figures=not args.no_figures)
     figs = [f"{k}: {v['file']}" if "file" in v else
             f"{k}: {v.get('skipped') or v.get('error') or 'numbers only (--no-figures)'}"
             for k, v in summary["figures"].items()]

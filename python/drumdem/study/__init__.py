@@ -41,8 +41,8 @@ from ..fit import JointFit, joint_fit
 from .expansion import (CHECKPOINT, DEFAULT_FIGURES, FIGURES, RUN_JSON, STUDY_KEYS, Study, StudyPoint,
                         _sanitize)  # noqa: F401 (re-exported)
 from .runner import LOCK, RUN_LOG, STATUS_EVERY, lock_holder, point_status, run_point, run_study
-from .summary import SUMMARY_COLUMNS, group_comparison, summarize
+from .summary import SUMMARY_COLUMNS, current_summary, group_comparison, summarize, summary_inputs
 
 __all__ = ["Study", "StudyPoint", "JointFit", "joint_fit", "run_point", "run_study", "lock_holder",
-           "point_status", "summarize", "FIGURES", "DEFAULT_FIGURES", "SUMMARY_COLUMNS", "STUDY_KEYS",
+           "point_status", "summarize", "current_summary", "summary_inputs", "FIGURES", "DEFAULT_FIGURES", "SUMMARY_COLUMNS", "STUDY_KEYS",
            "RUN_JSON", "CHECKPOINT", "LOCK", "RUN_LOG", "STATUS_EVERY", "group_comparison"]

@@ -7,6 +7,7 @@ comparisons, the model's S(Λ) curves). :mod:`drumdem.study.figures` only draws 
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import time
@@ -27,7 +28,7 @@ from .expansion import RUN_JSON, Study, StudyPoint, _format_value
 from .figures import DRAWERS
 from .runner import point_status
 
-__all__ = ["summarize", "SUMMARY_COLUMNS", "SummaryContext", "NUMBERS", "collapse_numbers",
+__all__ = ["summarize", "summary_inputs", "current_summary", "SUMMARY_COLUMNS", "SummaryContext", "NUMBERS", "collapse_numbers",
            "stiffness_numbers", "eq1_numbers", "s_vs_lambda_numbers", "group_comparison"]
 
 
@@ -484,12 +485,60 @@ def figure_key(name, opts):
     return f"{name}:{opts['file']}" if opts.get("file") else name
 
 
+def summary_inputs(study: Study, root, outcomes: dict | None = None, figures=True) -> str:
+    """A digest of everything a summary is computed from: the study's points (their config
+    hashes), figures and overrides, each point's state, and the bytes of every complete
+    run's run.json (rewritten whenever a run is made again). Two summaries with the same
+    digest written by the same code hold the same numbers."""
+    root = Path(root)
+    outcomes = outcomes or {}
+    h = hashlib.sha256()
+    h.update(json.dumps({"name": study.name, "figures": study.figures, "with_figures": bool(figures),
+                         "overrides": [[k, v] for k, v in study.overrides]},
+                        sort_keys=True, default=str).encode())
+    for p in study.points:
+        folder = study.folder(p, root)
+        status = point_status(folder, p.hash)
+        oc = outcomes.get(p.index, {})
+        error = oc.get("error") if oc.get("status") == "failed" else None
+        h.update(f"\n{p.index} {p.hash} {study.folder_label(folder, root)} {status} {error}\n".encode())
+        if status == "done":
+            try:
+                h.update(hashlib.sha256((folder / RUN_JSON).read_bytes()).digest())
+            except OSError as err:
+                h.update(f"unreadable {err}".encode())
+    return h.hexdigest()[:16]
+
+
+def current_summary(study: Study, root, outcomes: dict | None = None, *, figures=True) -> dict | None:
+    """The summary already in <root> when nothing it is computed from changed since it was
+    written (``summary_inputs``) and its files are all there, else None. Writing it again
+    would only move its timestamp (and, on another CPU, its fits' last digits)."""
+    root = Path(root)
+    try:
+        with open(root / "summary.json") as fh:
+            old = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(old, dict) or old.get("inputs") != summary_inputs(study, root, outcomes, figures):
+        return None
+    if not (root / "summary.csv").exists():
+        return None
+    for info in (old.get("figures") or {}).values():
+        if isinstance(info, dict) and "file" in info and not (root / Path(info["file"]).name).exists():
+            return None
+    return old
+
+
 def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, figures=True) -> dict:
     """Write <root>/summary.csv, summary.json and (unless ``figures`` is False) the study's
     figures from whatever runs are complete; failed or missing runs are listed, never fatal.
     Every number is computed with or without the figures. Returns the summary dict."""
+    from ..protocol import code_version
+
     root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
+    inputs = summary_inputs(study, root, outcomes, figures)
     outcomes = outcomes or {}
     rows, runs, failed, incomplete = [], [], [], []
     for p in study.points:
@@ -520,6 +569,7 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, fi
                          "root": str(root), "swept": study.swept,
                          "overrides": [[k, v] for k, v in study.overrides]},
                "written": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+               "inputs": inputs, "code": code_version(),
                "total": len(study.points), "complete": len(runs),
                "failed": failed, "incomplete": incomplete,
                "runs": rows, "joint_fit": None, "figures": {}, "notes": []}
