@@ -35,6 +35,7 @@ difference between two backends:
 from __future__ import annotations
 
 import abc
+import math
 
 import numpy as np
 
@@ -121,6 +122,14 @@ class Engine(abc.ABC):
     @abc.abstractmethod
     def advance(self, t: float):
         """Integrate for round(t/dt) whole steps."""
+
+    def advance_with_final_rebuild(self, t: float):
+        """``advance(t)``, its last step rebuilding the neighbour list whether or not it is
+        due: the state at the end then holds list-build positions equal to its positions,
+        which a checkpoint packs to almost nothing (``checkpoint_file``, x0 XOR x). The list
+        is complete either way; only the order of the force sums changes. An engine
+        without such a list just advances."""
+        return self.advance(t)
 
     @abc.abstractmethod
     def step(self, n: int):
@@ -245,6 +254,17 @@ class NativeEngine(Engine):
     # -- time --------------------------------------------------------------------------
     def advance(self, t: float):
         self.sim.advance(t)
+
+    def advance_with_final_rebuild(self, t: float):
+        # the step count of Simulation::advance (llround(t / dt), t > 0): q − floor(q) is exact
+        q = t / self.params.dt
+        n = math.floor(q)
+        n += q - n >= 0.5
+        if n <= 0:
+            return
+        self.sim.step(n - 1)   # two calls continue as one: the loop keeps no state between steps
+        self.sim.request_rebuild()
+        self.sim.step(1)
 
     def step(self, n: int):
         self.sim.step(n)

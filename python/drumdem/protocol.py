@@ -263,9 +263,13 @@ class DrumRun:
 
     # -- state that a checkpoint carries ------------------------------------------------
     def _fresh_state(self):
+        # rebuild_at_samples: a run started by this code rebuilds its neighbour list at the
+        # end of every sampling interval, where its checkpoints are taken, so they store no
+        # list-build positions (x0 XOR x packs to zeros: 0.80 of the size). A checkpoint
+        # without the key was started before it and continues without it, bit for bit.
         return {"phase": "fill", "chunk": 0, "settle_time": 0.0, "settled": False,
                 "fill_fraction": None, "snapshots": [], "timings": {}, "steps": 0,
-                "started": time.time(), "resumed": 0}
+                "started": time.time(), "resumed": 0, "rebuild_at_samples": True}
 
     def _measurements(self):
         from .measure import FlowField, FreeSurfaceProfile
@@ -374,6 +378,8 @@ class DrumRun:
                 for k, kind in want.items():
                     if not isinstance(meta.get(k), kind):
                         raise refuse(f"'{k}' missing or not {getattr(kind, '__name__', kind)}")
+                if not isinstance(meta.get("rebuild_at_samples", False), bool):
+                    raise refuse("'rebuild_at_samples' not bool")
                 if meta["phase"] not in PHASES or meta["chunk"] < 0 or not math.isfinite(meta["omega"]):
                     raise refuse("phase, chunk or omega out of range")
                 if meta["config_hash"] != self.config.hash():
@@ -636,7 +642,8 @@ class DrumRun:
                     if state["chunk"] < total:
                         self._checkpoint(engine, state, measurements)
 
-                stages.rotate(engine, self.sample_dt, state["chunk"], total, each)
+                stages.rotate(engine, self.sample_dt, state["chunk"], total, each,
+                              rebuild_at_samples=bool(state.get("rebuild_at_samples")))
                 if bar:
                     bar.close()
             timed("rotate", rotate)

@@ -92,10 +92,13 @@ def spin(engine: Engine, omega: float, reset_overlap: bool = True):
     engine.set_omega(omega)
 
 
-def rotate(engine: Engine, sample_dt: float, start: int, stop: int, each=None):
+def rotate(engine: Engine, sample_dt: float, start: int, stop: int, each=None, rebuild_at_samples=False):
     """Stage 4: chunks ``start`` … ``stop − 1`` of ``sample_dt`` each; ``each(chunk)`` after
-    every chunk (sampling, checkpoints)."""
+    every chunk (sampling, checkpoints). ``rebuild_at_samples``: the last step of every chunk
+    rebuilds the neighbour list, so a checkpoint taken between chunks needs no list-build
+    positions of its own (one forced rebuild per sample against one every ~50–80 steps)."""
+    advance = engine.advance_with_final_rebuild if rebuild_at_samples else engine.advance
     for chunk in range(start, stop):
-        engine.advance(sample_dt)
+        advance(sample_dt)
         if each:
             each(chunk)

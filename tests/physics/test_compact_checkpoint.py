@@ -99,3 +99,39 @@ def test_a_bad_half_kicked_flag_is_refused(drum):
     bad = {**e.state(compact=True), "half_kicked": np.array([0.5])}
     with pytest.raises(ValueError, match="half_kicked"):
         _engine(cfg, bad)
+
+
+
+def test_a_chunk_ending_on_a_rebuild_stores_its_list_for_free_and_continues_bit_for_bit(drum, tmp_path):
+    """advance_with_final_rebuild (a run's chunk when its state says rebuild_at_samples): the
+    same number of steps as advance, the last one rebuilding the list, so the compact state
+    at its end has list-build positions equal to its positions (x0 XOR x: zero bytes, which
+    the packed checkpoint stores in next to nothing) and a checkpoint taken there resumes bit
+    for bit. The list is complete either way: only the order of the force sums changes, so
+    the positions stay within round-off of the plain chunk's."""
+    from drumdem import checkpoint_file
+
+    cfg, st = drum
+    a, plain = _engine(cfg, st), _engine(cfg, st)
+    sample_dt = 37.4 * a.dt
+    n0 = a.steps
+    a.advance_with_final_rebuild(sample_dt)
+    plain.advance(sample_dt)
+    assert a.steps - n0 == plain.steps - n0 == 37        # llround(37.4), as advance counts
+    compact = a.state(compact=True)
+    for c in "xyz":
+        assert np.array_equal(compact[c + "0"], compact[c]), c
+    assert np.allclose(a.positions(), plain.positions(), rtol=0, atol=1e-9 * cfg.d)
+    # the checkpoint with its list-build positions is hardly larger than one without them
+    arrays = {f"engine_{k}": v for k, v in compact.items()}
+    checkpoint_file.write(tmp_path / "with.npz", arrays)
+    checkpoint_file.write(tmp_path / "without.npz", {k: v for k, v in arrays.items()
+                                                      if k not in ("engine_x0", "engine_y0", "engine_z0")})
+    grew = (tmp_path / "with.npz").stat().st_size - (tmp_path / "without.npz").stat().st_size
+    assert grew < 0.01 * (tmp_path / "without.npz").stat().st_size + 1000, grew
+    # and the checkpoint continues bit for bit, chunk by chunk as the run advances
+    b = _engine(cfg, compact)
+    for _ in range(3):
+        a.advance_with_final_rebuild(sample_dt)
+        b.advance_with_final_rebuild(sample_dt)
+    assert _same(a, b)

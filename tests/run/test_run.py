@@ -5,6 +5,7 @@ import json
 import subprocess
 import time
 
+import numpy as np
 import pytest
 
 from drumdem.config import RunConfig
@@ -215,3 +216,17 @@ def test_peek_draws_a_run_in_flight_from_its_checkpoint_without_touching_it(tmp_
     # refused in one line: a folder without a checkpoint, --out the run folder itself
     one_line_error(run_cli("peek", tmp_path / "look"), "no config.json")
     one_line_error(run_cli("peek", out, "--out", out), "--out", "never writes into a run")
+
+
+def test_a_new_run_checkpoints_right_after_a_list_build(inflight_run):
+    """A run started by this code rebuilds its list at the end of every sampling interval
+    (meta rebuild_at_samples), so its rotating-phase checkpoint's list-build positions are
+    its positions, which the packed file stores in next to nothing."""
+    from drumdem import checkpoint_file
+
+    z = checkpoint_file.read(inflight_run / "checkpoint.npz")
+    meta = json.loads(bytes(z["meta"]).decode())
+    assert meta["phase"] in ("spin", "window") and meta["rebuild_at_samples"] is True
+    arrays = checkpoint_file.engine_arrays(z)
+    for c in "xyz":
+        assert np.array_equal(arrays[c + "0"], arrays[c]), c
