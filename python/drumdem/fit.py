@@ -119,24 +119,24 @@ class FitResult:
         return d
 
 
-def _initial_guess(x, y, lam, a, mu_w_fixed):
-    """μ_i and β from Eq. 7 read backwards: regress the local slope (a line fit over
-    |Δx̃| ≤ 0.1 around each bin) on sqrt(1 − x̃² − ỹ²)."""
-    slopes = np.empty_like(x)
+def initial_guess(x, y, inertia=0.0):
+    """μ_i and β from Eq. 7 read backwards: regress the local slope s (a line fit over
+    |Δx̃| ≤ 0.1 around each bin) on sqrt(1 − x̃² − ỹ²). With ``inertia`` J, the inertial
+    model's (I-1) read the same way (drumdem.inertial): s (1 − J ỹ) − J x̃ = μ_i + β sqrt(1 − r̃²).
+    β is kept ≥ 0.05 so that a fit starts off its boundary."""
+    slopes = np.full_like(x, np.nan)
     for i, xi in enumerate(x):
         near = np.abs(x - xi) <= 0.1
         if near.sum() >= 3 and np.ptp(x[near]) > 0:
             slopes[i] = np.polyfit(x[near], y[near], 1)[0]
-        else:
-            slopes[i] = np.nan
+    lhs = slopes if inertia == 0 else slopes * (1.0 - inertia * y) - inertia * x
     root = np.sqrt(np.maximum(0.0, 1.0 - x**2 - y**2))
-    ok = np.isfinite(slopes)
+    ok = np.isfinite(lhs)
     if ok.sum() >= 2 and np.ptp(root[ok]) > 0:
-        beta, mu_i = np.polyfit(root[ok], slopes[ok], 1)
+        beta, mu_i = np.polyfit(root[ok], lhs[ok], 1)
     else:
         beta, mu_i = 0.0, float(np.polyfit(x, y, 1)[0])
-    beta = max(float(beta), 0.05)
-    return float(mu_i), beta
+    return float(mu_i), max(float(beta), 0.05)
 
 
 def profile_arrays(x, y, sigma, x_max):
@@ -242,7 +242,7 @@ def fit_profile(x, y, sigma=None, *, lam, a=1.0, mu_w=None, fit_a=False, offset=
         raise InputError("profile", f"{x.size} bins", f"need more than {len(names)} bins "
                                                       f"with |x| <= {x_max}")
 
-    mu_i0, beta0 = _initial_guess(x, y, lam, a, mu_w)
+    mu_i0, beta0 = initial_guess(x, y)
     start = {"mu_i": mu_i0, "y0": 0.0}
     if fit_mu_w:
         start["mu_w"] = beta0 * math.sqrt(a) / lam

@@ -45,7 +45,7 @@ import numpy as np
 from . import _drumdem, physics
 from .errors import InputError
 from .fileio import finite_or_none
-from .fit import FitResult, data_and_model_s_index, least_squares_fit, profile_arrays
+from .fit import FitResult, data_and_model_s_index, initial_guess, least_squares_fit, profile_arrays
 from .metrics import model_s_index, shape_metrics
 from .model import SurfaceProfile
 
@@ -275,25 +275,6 @@ def _degeneracies(lam, inertia, a, omega_ratio, fit_mu_w, offset):
     return out
 
 
-def _initial_guess(x, y, inertia):
-    """μ_i and β from (I-1) read backwards, as fit.py does for Eq. 7: the local slope s (a
-    line fit over |Δx̃| ≤ 0.1 around each bin) gives s (1 − J ỹ) − J x̃ = μ_i + β sqrt(1 − r̃²),
-    regressed on the root."""
-    slopes = np.full_like(x, np.nan)
-    for i, xi in enumerate(x):
-        near = np.abs(x - xi) <= 0.1
-        if near.sum() >= 3 and np.ptp(x[near]) > 0:
-            slopes[i] = np.polyfit(x[near], y[near], 1)[0]
-    lhs = slopes * (1.0 - inertia * y) - inertia * x
-    root = np.sqrt(np.maximum(0.0, 1.0 - x**2 - y**2))
-    ok = np.isfinite(lhs)
-    if ok.sum() >= 2 and np.ptp(root[ok]) > 0:
-        beta, mu_i = np.polyfit(root[ok], lhs[ok], 1)
-    else:
-        beta, mu_i = 0.0, float(np.polyfit(x, y, 1)[0])
-    return float(mu_i), max(float(beta), 0.05)
-
-
 def fit_inertial_profile(x, y, sigma=None, *, lam, inertia, a=1.0, omega_ratio=1.0,
                          mu_w=None, mu_i=None, fill=HALF, offset=False, x_max=0.9,
                          scale_errors="auto", guess=None, mu_2=None, i0=MU_I_I0,
@@ -336,7 +317,7 @@ def fit_inertial_profile(x, y, sigma=None, *, lam, inertia, a=1.0, omega_ratio=1
     if x.size <= len(names):
         raise InputError("profile", f"{x.size} bins", f"need more than {len(names)} bins "
                                                       f"with |x| <= {x_max}")
-    mu_i0, beta0 = _initial_guess(x, y, inertia)
+    mu_i0, beta0 = initial_guess(x, y, inertia)
     start = {"mu_i": mu_i0, "y0": 0.0}
     if fit_mu_w:
         start["mu_w"] = beta0 / (lam * math.sqrt(omega_ratio / a))

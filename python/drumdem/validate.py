@@ -271,6 +271,16 @@ def check_contact_time(threads=1, **kw):
 # ------------------------------------------------------------------------------------
 # Sliding on a moving wall
 
+def wall_contact(x, wall, rho_c):
+    """Contact point and the normal from the grain into the wall, for a grain centred at
+    ``x`` on the plate z = 0 (``wall`` "plate") or on the cylinder of radius ``rho_c``."""
+    if wall == "plate":
+        return np.array([x[0], x[1], 0.0]), np.array([0.0, 0.0, -1.0])
+    rho = math.hypot(x[0], x[1])
+    nrm = np.array([x[0] / rho, x[1] / rho, 0.0])
+    return rho_c * nrm + np.array([0.0, 0.0, x[2]]), nrm
+
+
 def slide(wall, omega=None, wall_speed=0.5, mu=None, window=(0.002, 0.012), dt=2e-6,
           threads=1, sample_every=10, params=None):
     """A ``d`` grain with rotations blocked starts at rest, at the equilibrium overlap
@@ -324,18 +334,11 @@ def slide(wall, omega=None, wall_speed=0.5, mu=None, window=(0.002, 0.012), dt=2
     sim.add_particles(pos, np.array([r]), np.array([0], np.uint8))
     sgn = 1.0 if omega >= 0 else -1.0
 
-    def contact_point_and_normal(x):
-        if wall == "plate":
-            return np.array([x[0], x[1], 0.0]), np.array([0.0, 0.0, -1.0])
-        rho = math.hypot(x[0], x[1])
-        nrm = np.array([x[0] / rho, x[1] / rho, 0.0])
-        return rho_c * nrm + np.array([0.0, 0.0, x[2]]), nrm
-
     def unit_wall_velocity(c):
         e = sgn * np.array([-c[1], c[0], 0.0])
         return e / np.linalg.norm(e)
 
-    e0 = unit_wall_velocity(contact_point_and_normal(pos[0])[0])
+    e0 = unit_wall_velocity(wall_contact(pos[0], wall, rho_c)[0])
     n0 = int(round(window[0] / dt))
     n1 = int(round(window[1] / dt))
     sim.step(n0)
@@ -343,7 +346,7 @@ def slide(wall, omega=None, wall_speed=0.5, mu=None, window=(0.002, 0.012), dt=2
     for k in range(n0, n1 + 1, sample_every):
         x = sim.positions()[0]
         v = sim.velocities()[0]
-        c, nrm = contact_point_and_normal(x)
+        c, nrm = wall_contact(x, wall, rho_c)
         ts.append(sim.time)
         vp.append(float(np.dot(v, unit_wall_velocity(c))))
         vs.append(v.copy())

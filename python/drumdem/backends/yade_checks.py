@@ -276,13 +276,6 @@ def yade_slide(wall, wall_speed=0.5, window=(0.002, 0.012), dt=2e-6, sample_ever
         O.engines = _engines(sc, frict, gravity, extra=[rot])
         O.dt = dt
 
-        def contact_point_and_normal(x):
-            if wall == "plate":
-                return np.array([x[0], x[1], 0.0]), np.array([0.0, 0.0, -1.0])
-            rho = math.hypot(x[0], x[1])
-            nrm = np.array([x[0] / rho, x[1] / rho, 0.0])
-            return rho_c * nrm + np.array([0.0, 0.0, x[2]]), nrm
-
         n0 = int(round(window[0] / dt))
         n1 = int(round(window[1] / dt))
         n_end = n1
@@ -298,7 +291,7 @@ def yade_slide(wall, wall_speed=0.5, window=(0.002, 0.012), dt=2e-6, sample_ever
             st = O.bodies[g].state
             x = np.array(list(st.pos))
             v = np.array(list(st.vel))
-            c, nrm = contact_point_and_normal(x)
+            c, nrm = V.wall_contact(x, wall, rho_c)
             e = _unit_wall_velocity(c, 1.0)
             if e0 is None:
                 e0, v_start, t_start = e, v, O.time
