@@ -14,7 +14,13 @@ fresh checkpoint, so the commit loses as little as possible of a run that is abo
 stopped; at most --timeout seconds (then it commits what is there). Nothing is run or
 changed in the run folders; git is called with explicit paths only.
 
-    /usr/bin/python3 scripts/commit_checkpoints.py [--wait] [--timeout S] [--dry-run] [--root DIR]
+--budget keeps the history under a size (default 480 MiB, below the 512 MiB a submission
+may reach): the history's size now (git count-objects: packs plus loose objects) plus the
+checkpoints to commit (compressed already: git does not shrink them). Over it, the largest
+changed checkpoints are left out of the commit — each named in one line, still in the
+working tree, the run unharmed — until the rest fits; finished runs are always committed.
+
+    /usr/bin/python3 scripts/commit_checkpoints.py [--wait] [--timeout S] [--budget MIB] [--dry-run] [--root DIR]
 """
 from __future__ import annotations
 
@@ -54,10 +60,37 @@ def progress(ckpt: Path) -> str:
     return f"at {meta.get('chunk', 0) / pr['samples_per_rotation']:.2f} of {total:g} rotations"
 
 
+def history_mib() -> float:
+    """The repository's objects on disk [MiB]: packs plus loose objects (an upper bound of
+    the packed history: loose objects are compressed one by one, not yet deltified)."""
+    kib = {k: float(v) for k, _, v in (line.partition(": ") for line in git("count-objects", "-v").splitlines())
+           if k in ("size", "size-pack")}
+    return (kib.get("size", 0.0) + kib.get("size-pack", 0.0)) / 1024
+
+
+def within_budget(ckpts: list[Path], budget_mib: float) -> list[Path]:
+    """The checkpoints to commit: all of them, unless the changed ones would take the history
+    past ``budget_mib``; then the largest changed ones are left out until the rest fits."""
+    changed = set(git("ls-files", "--modified", "--others", "--exclude-standard", "--", "results").splitlines())
+    new = {c: c.stat().st_size / 2**20 for c in ckpts if str(c.relative_to(ROOT)) in changed}
+    total = history_mib() + sum(new.values())
+    kept = list(ckpts)
+    for c in sorted(new, key=new.get, reverse=True):
+        if total <= budget_mib:
+            break
+        total -= new[c]
+        kept.remove(c)
+        print(f"not committed: {c.parent.relative_to(ROOT)} ({new[c]:.1f} MiB): the history would pass "
+              f"--budget {budget_mib:g} MiB; its checkpoint stays in the working tree", flush=True)
+    return kept
+
+
 def main(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--wait", action="store_true", help="wait for a fresh checkpoint of every running run")
     ap.add_argument("--timeout", type=float, default=1800.0, help="longest wait in seconds (default 1800)")
+    ap.add_argument("--budget", type=float, default=480.0,
+                    help="largest history in MiB after the commit (default 480); larger checkpoints are left out")
     ap.add_argument("--dry-run", action="store_true", help="say what would be committed; commit nothing")
     ap.add_argument("--root", default=str(HERE), help="the repository (default: this checkout)")
     args = ap.parse_args(argv)
@@ -65,6 +98,9 @@ def main(argv: list[str]) -> int:
     ROOT = Path(args.root).resolve()
     if not (args.timeout >= 0):
         print(f"--timeout = {args.timeout}: must be >= 0 seconds", file=sys.stderr)
+        return 2
+    if not (args.budget > 0):
+        print(f"--budget = {args.budget}: must be > 0 MiB", file=sys.stderr)
         return 2
 
     ckpts = sorted(ROOT.glob("results/*/*/checkpoint.npz"))
@@ -85,6 +121,7 @@ def main(argv: list[str]) -> int:
         time.sleep(2)  # let a rename that was just made settle before git reads the files
         ckpts = sorted(ROOT.glob("results/*/*/checkpoint.npz"))
 
+    ckpts = within_budget(ckpts, args.budget)
     paths, lines = [], []
     for c in ckpts:
         paths += [str(c.relative_to(ROOT)), str((c.parent / "config.json").relative_to(ROOT))]

@@ -84,3 +84,30 @@ def test_commits_checkpoints_and_finished_runs_only(tmp_path):
 def test_bad_timeout_is_one_line_exit_2(tmp_path):
     r = _script(tmp_path, "--timeout", "-1")
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "--timeout" in r.stderr
+
+
+def test_a_commit_that_would_pass_the_budget_leaves_the_largest_checkpoints_out(tmp_path):
+    """With --budget below what the history plus the changed checkpoints would take, the
+    largest changed checkpoint stays out of the commit (said in one line, left in the working
+    tree) and the rest is committed; with room for all, all are."""
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    _git(repo, "init", "-q")
+    (repo / "README.md").write_text("x\n")
+    _git(repo, "add", "README.md")
+    _git(repo, "commit", "-q", "-m", "start")
+    big = _run_folder(repo, "big", 40)
+    _run_folder(repo, "small", 20)
+    rng = np.random.default_rng(0)   # incompressible, as a checkpoint's low mantissa bytes are
+    meta = np.frombuffer(json.dumps({"phase": "spin", "chunk": 40}).encode(), np.uint8)
+    np.savez(big / "checkpoint.npz", meta=meta, engine_x=rng.random(400_000))   # ~3 MiB
+    r = _script(repo, "--budget", "2")
+    assert r.returncode == 0, r.stderr
+    assert "not committed: results/study/big (3.1 MiB)" in r.stdout
+    assert _git(repo, "show", "--name-only", "--format=", "HEAD").split() == [
+        "results/study/small/checkpoint.npz", "results/study/small/config.json"]
+    assert "?? results/study/big/" in _git(repo, "status", "--short")
+    r = _script(repo, "--budget", "100")
+    assert r.returncode == 0 and "not committed" not in r.stdout
+    assert "results/study/big/checkpoint.npz" in _git(repo, "show", "--name-only", "--format=", "HEAD")
+    assert _script(repo, "--budget", "0").returncode == 2
