@@ -265,7 +265,7 @@ class DrumRun:
     def _fresh_state(self):
         # rebuild_at_samples: a run started by this code rebuilds its neighbour list at the
         # end of every sampling interval, where its checkpoints are taken, so they store no
-        # list-build positions (x0 XOR x packs to zeros: 0.80 of the size). A checkpoint
+        # list-build positions (x0 XOR x packs to zeros: 0.81 of the size on the Fig. 4a drum). A checkpoint
         # without the key was started before it and continues without it, bit for bit.
         return {"phase": "fill", "chunk": 0, "settle_time": 0.0, "settled": False,
                 "fill_fraction": None, "snapshots": [], "timings": {}, "steps": 0,

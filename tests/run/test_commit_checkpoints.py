@@ -24,6 +24,17 @@ def _script(repo, *args):
                           text=True, env=ENV)
 
 
+def _repo(tmp_path):
+    """A scratch repository with one commit."""
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    _git(repo, "init", "-q")
+    (repo / "README.md").write_text("x\n")
+    _git(repo, "add", "README.md")
+    _git(repo, "commit", "-q", "-m", "start")
+    return repo
+
+
 def _run_folder(repo, name, chunk):
     folder = repo / "results" / "study" / name
     folder.mkdir(parents=True, exist_ok=True)
@@ -35,12 +46,7 @@ def _run_folder(repo, name, chunk):
 
 
 def test_commits_checkpoints_and_finished_runs_only(tmp_path):
-    repo = tmp_path / "repo"
-    repo.mkdir()
-    _git(repo, "init", "-q")
-    (repo / "README.md").write_text("x\n")
-    _git(repo, "add", "README.md")
-    _git(repo, "commit", "-q", "-m", "start")
+    repo = _repo(tmp_path)
     a = _run_folder(repo, "a", 71)
     _run_folder(repo, "b", 13)
     (repo / "README.md").write_text("an edit that is not a checkpoint\n")
@@ -90,12 +96,7 @@ def test_a_commit_that_would_pass_the_budget_leaves_the_largest_checkpoints_out(
     """With --budget below what the history plus the changed checkpoints would take, the
     largest changed checkpoint stays out of the commit (said in one line, left in the working
     tree) and the rest is committed; with room for all, all are."""
-    repo = tmp_path / "repo"
-    repo.mkdir()
-    _git(repo, "init", "-q")
-    (repo / "README.md").write_text("x\n")
-    _git(repo, "add", "README.md")
-    _git(repo, "commit", "-q", "-m", "start")
+    repo = _repo(tmp_path)
     big = _run_folder(repo, "big", 40)
     _run_folder(repo, "small", 20)
     rng = np.random.default_rng(0)   # incompressible, as a checkpoint's low mantissa bytes are
