@@ -139,6 +139,15 @@ def initial_guess(x, y, inertia=0.0):
     return float(mu_i), max(float(beta), 0.05)
 
 
+def check_free(names, x, x_max):
+    """Refuse a fit with nothing free or no more bins than free parameters (InputError)."""
+    if not names:
+        raise InputError("fit", "nothing free", "hold at most two of μ_i, μ_w and ỹ0 (offset)")
+    if x.size <= len(names):
+        raise InputError("profile", f"{x.size} bins", f"need more than {len(names)} bins "
+                                                      f"with |x| <= {x_max}")
+
+
 def profile_arrays(x, y, sigma, x_max):
     """The bins a profile fit uses: x/R, y/R and σ as flat float arrays of one length (σ = 1
     without one; bins with σ <= 0 or NaN get the median of the positive σ), keeping the bins
@@ -236,11 +245,7 @@ def fit_profile(x, y, sigma=None, *, lam, a=1.0, mu_w=None, fit_a=False, offset=
 
     names = (["mu_i"] if mu_i is None else []) + (["a"] if fit_a else (["mu_w"] if fit_mu_w else [])) + \
         (["y0"] if offset else [])
-    if not names:
-        raise InputError("fit", "nothing free", "hold at most two of μ_i, μ_w and ỹ0 (offset)")
-    if x.size <= len(names):
-        raise InputError("profile", f"{x.size} bins", f"need more than {len(names)} bins "
-                                                      f"with |x| <= {x_max}")
+    check_free(names, x, x_max)
 
     mu_i0, beta0 = initial_guess(x, y)
     start = {"mu_i": mu_i0, "y0": 0.0}

@@ -45,7 +45,8 @@ import numpy as np
 from . import _drumdem, physics
 from .errors import InputError
 from .fileio import finite_or_none
-from .fit import FitResult, data_and_model_s_index, initial_guess, least_squares_fit, profile_arrays
+from .fit import (FitResult, check_free, data_and_model_s_index, initial_guess,
+                  least_squares_fit, profile_arrays)
 from .metrics import model_s_index, shape_metrics
 from .model import SurfaceProfile
 
@@ -312,11 +313,7 @@ def fit_inertial_profile(x, y, sigma=None, *, lam, inertia, a=1.0, omega_ratio=1
 
     names = (["mu_i"] if mu_i is None else []) + (["mu_w"] if fit_mu_w else []) + \
         (["y0"] if offset else [])
-    if not names:
-        raise InputError("fit", "nothing free", "hold at most two of μ_i, μ_w and ỹ0 (offset)")
-    if x.size <= len(names):
-        raise InputError("profile", f"{x.size} bins", f"need more than {len(names)} bins "
-                                                      f"with |x| <= {x_max}")
+    check_free(names, x, x_max)
     mu_i0, beta0 = initial_guess(x, y, inertia)
     start = {"mu_i": mu_i0, "y0": 0.0}
     if fit_mu_w:

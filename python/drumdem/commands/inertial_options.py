@@ -132,14 +132,20 @@ def resolve(args):
     return groups.lam, groups.inertia, groups, source
 
 
+def _mu_of_i(args, groups):
+    """The μ(I) keywords of InertialModel from --mu-2, --i0, --solid-fraction (none without
+    --mu-2: the constant-μ_i law)."""
+    if args.mu_2 is None:
+        return {}
+    _finite("--mu-2", args.mu_2)
+    return dict(mu_2=args.mu_2, i0=_finite("--i0", args.i0, positive=True),
+                solid_fraction=_finite("--solid-fraction", args.solid_fraction, positive=True),
+                h0_over_d=groups.h0_over_d)
+
+
 def _model(args, mu_i, mu_w, lam, inertia, groups):
     from ..inertial import InertialModel
-    kw = {}
-    if args.mu_2 is not None:
-        _finite("--mu-2", args.mu_2)
-        kw = dict(mu_2=args.mu_2, i0=_finite("--i0", args.i0, positive=True),
-                  solid_fraction=_finite("--solid-fraction", args.solid_fraction, positive=True),
-                  h0_over_d=groups.h0_over_d)
+    kw = _mu_of_i(args, groups)
     try:
         return InertialModel(mu_i, mu_w, lam, inertia, args.a, args.omega_ratio, **kw), kw
     except ValueError as err:
@@ -255,12 +261,7 @@ def run_fit(args):
     if args.fill is not None and not (0 < args.fill < 1):
         raise InputError("--fill", args.fill, "must lie strictly between 0 and 1")
     lam, inertia, groups, source = resolve(args)
-    kw = {}
-    if args.mu_2 is not None:
-        _finite("--mu-2", args.mu_2)
-        kw = dict(mu_2=args.mu_2, i0=_finite("--i0", args.i0, positive=True),
-                  solid_fraction=_finite("--solid-fraction", args.solid_fraction, positive=True),
-                  h0_over_d=groups.h0_over_d)
+    kw = _mu_of_i(args, groups)
     data = read_profile_csv(args.profile)
     sigma = {"std": data.sigma, "sem": data.sem(), "none": None}[args.sigma]
     try:
