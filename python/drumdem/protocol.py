@@ -808,7 +808,9 @@ class DrumRun:
         record = {
             "config": cfg.to_dict(),
             "derived": cfg.derived(),
-            "code": code_version(),
+            # the source this process loaded when its segment started, not the tree as it is
+            # now: a long run's tree may move on while the run goes
+            "code": (state.get("segments") or [{}])[-1].get("code") or code_version(),
             "engine": engine.info(),
             "machine": machine_info(),
             "timings": dict(timings, total=sum(v for k, v in timings.items()),
