@@ -88,6 +88,9 @@ class Engine(abc.ABC):
 
     name = "engine"
     config: RunConfig
+    # True where the results do not depend on the thread count, so a run may resume on
+    # another count and still continue bit for bit
+    thread_count_invariant = False
 
     # -- set-up ------------------------------------------------------------------------
     def fill(self, seed: int, pour=None) -> int:
@@ -239,6 +242,9 @@ class NativeEngine(Engine):
     """The C++ engine of yade-ext/ (drumdem._drumdem.Simulation)."""
 
     name = "native"
+    # every force, torque and diagnostic is summed per grain in a fixed order, whatever the
+    # threads (tests/physics/test_conservation.py, 1 against 2 threads)
+    thread_count_invariant = True
 
     def __init__(self, config: RunConfig, threads: int | None = None):
         from . import _drumdem as E

@@ -523,7 +523,7 @@ class DrumRun:
             self.log(f"resuming {self.out} at phase {state['phase']}, t = {engine.time:.4g} s")
             before = (state.get("segments") or [{}])[-1].get("engine", {}).get("threads")
             now = engine.info().get("threads")
-            if before is not None and now is not None and before != now:
+            if before is not None and now is not None and before != now and not engine.thread_count_invariant:
                 self.log(f"warning: resuming with {now} thread(s), the previous segment ran {before}: the "
                          "result may differ bit-wise from an uninterrupted run (bit for bit needs the same "
                          "thread count); run.json records the threads of every segment")
@@ -844,7 +844,7 @@ class DrumRun:
             self.log("warning: " + msg)
         threads = [(s.get("engine") or {}).get("threads") for s in record["segments"]]
         record["protocol"]["threads_per_segment"] = threads
-        if len(set(threads)) > 1:
+        if len(set(threads)) > 1 and not engine.thread_count_invariant:
             record.setdefault("warnings", []).append(
                 f"the segments of this run ran with {threads} threads: the result may differ bit-wise "
                 "from an uninterrupted run")

@@ -341,17 +341,35 @@ def test_full_disk_while_writing_run_json(disk_full_at_run_json, tmp_path):
     assert rec["protocol"]["threads_per_segment"] == [1, 1] and "warning: resuming with" not in r2.stderr
 
 
-def test_resume_with_another_thread_count_warns_and_is_recorded(disk_full_at_run_json, tmp_path):
-    """Allowed (the result may then differ bit-wise): a one-line warning, and run.json says so.
+def test_resume_with_another_thread_count_is_recorded_and_bit_identical(disk_full_at_run_json, tmp_path):
+    """The native engine's results do not depend on the thread count: a resume on another
+    count continues bit for bit, without a warning, and run.json records each segment's.
     (Resumed where only the outputs remain to be written: two threads on a busy machine are slow.)"""
     src, _ = disk_full_at_run_json
     out = tmp_path / "run"
     shutil.copytree(src, out)
     r = drumdem("run", TINY, "--out", str(out), "--quiet", "--threads", "2", "--resume")
     assert r.returncode == 0, r.stderr[-3000:]
-    warn = [ln for ln in r.stderr.splitlines() if ln.startswith("warning: resuming with")]
-    assert len(warn) == 1 and "with 2 thread(s), the previous segment ran 1" in warn[0], r.stderr
+    assert "warning: resuming with" not in r.stderr, r.stderr
+    assert (out / "profile.csv").read_bytes() == (src / "profile.csv").read_bytes()
     rec = json.loads((out / "run.json").read_text())
     assert [s["engine"]["threads"] for s in rec["segments"]] == [1, 2]
     assert rec["protocol"]["threads_per_segment"] == [1, 2]
+    assert not any("threads" in w for w in rec.get("warnings", []))
+
+
+def test_resume_with_another_thread_count_warns_where_the_engine_depends_on_it(
+        disk_full_at_run_json, tmp_path, monkeypatch):
+    """An engine whose results may change with the thread count (thread_count_invariant
+    False: the YADE and LAMMPS backends) gets a one-line warning and a run.json warning."""
+    src, _ = disk_full_at_run_json
+    out = tmp_path / "run"
+    shutil.copytree(src, out)
+    monkeypatch.setattr(NativeEngine, "thread_count_invariant", False)
+    lines = []
+    DrumRun(RunConfig.from_file(TINY), out, threads=2, resume=True, progress=False,
+            log=lines.append).run()
+    warn = [ln for ln in lines if ln.startswith("warning: resuming with")]
+    assert len(warn) == 1 and "with 2 thread(s), the previous segment ran 1" in warn[0], lines
+    rec = json.loads((out / "run.json").read_text())
     assert any("[1, 2] threads" in w for w in rec["warnings"])
