@@ -374,6 +374,26 @@ class JointFit:
                 "success": self.success, "message": self.message}
 
 
+def joint_fit_identified(lams, groups=None) -> str | None:
+    """None when runs at these Λ (and μ_w groups: None for a run without a wall term) identify
+    μ_i and every fitted μ_w of Eq. 7 apart; else why not. Each run's mean slope is
+    μ_i + μ_w[g] Λ × (a shape factor), so the runs must give as many independent (group, Λ)
+    conditions as there are slope constants: one profile, or several at one Λ of one group,
+    lets μ_i and μ_w trade along a nearly straight surface (the single-profile degeneracy)."""
+    groups = [0] * len(lams) if groups is None else list(groups)
+    fitted = sorted({g for g, lam in zip(groups, lams) if g is not None and lam > 0}, key=str)
+    rows = {tuple([1.0] + [float(lam) if (g == h and lam > 0) else 0.0 for h in fitted])
+            for g, lam in zip(groups, lams)}
+    rank = int(np.linalg.matrix_rank(np.array(sorted(rows)))) if rows else 0
+    unknowns = 1 + len(fitted)
+    if rank >= unknowns:
+        return None
+    names = ", ".join(["μ_i"] + [f"μ_w[{g}]" for g in fitted])
+    return (f"{rank} independent condition(s) (Λ per μ_w group, or a drum without a wall term) for "
+            f"{unknowns} constants ({names}): the runs leave μ_i and μ_w degenerate; a drum of "
+            "another Λ or without plates in the same series identifies them")
+
+
 def joint_fit(profiles, lams, sigmas=None, *, groups=None, a=1.0, x_max=0.9, offset=True,
               scale_errors="auto") -> JointFit:
     """Fit Eq. 7 to several measured profiles, each at its own Λ, sharing μ_i and μ_w.

@@ -301,6 +301,48 @@ def test_joint_fit_frictionless_plates_have_no_mu_w():
     assert jf.mu_w_of(1) == 0.0 and jf.mu_i == pytest.approx(0.4, abs=0.005)
 
 
+def test_joint_fit_identified_counts_independent_conditions():
+    """μ_i and each μ_w are identified only by as many independent (group, Λ) conditions as
+    constants: one profile, or several of one group at one Λ, leave them degenerate."""
+    from drumdem.fit import joint_fit_identified
+    assert joint_fit_identified([0.3]) is not None                       # one profile
+    assert joint_fit_identified([0.3, 0.3, 0.3]) is not None             # seeds, or drums at one Λ
+    assert joint_fit_identified([0.3, 0.15]) is None                     # two Λ
+    assert joint_fit_identified([0.43, 0.43], ["mu_plate=0.3", None]) is None   # plates and none
+    assert joint_fit_identified([0.43, 0.0], ["g", None]) is None        # beside a periodic drum
+    assert joint_fit_identified([0.0], [None]) is None                   # μ_i alone: one condition
+    # two groups at one Λ each and nothing else: three constants, two conditions
+    why = joint_fit_identified([0.3, 0.3], ["mu_plate=0.3", "mu_plate=0.6"])
+    assert why and "2 independent condition(s)" in why and "3 constants" in why
+    assert joint_fit_identified([0.3, 0.3, 0.3], ["mu_plate=0.3", "mu_plate=0.6", None]) is None
+
+
+def test_a_study_of_drums_at_one_lambda_makes_no_joint_fit(tmp_path):
+    """Two drums of one Λ (two seeds): the summary says why it has no joint fit, the figures
+    are drawn without the model, and each run's β is still given."""
+    from drumdem.model import LambdaModel
+    from drumdem.study import summarize
+    tables = {"drum": {"R_over_d": 8, "L_over_d": 3}, "time": {"stiffness": 0.01}}
+    study = Study({"study": {"name": "one", "zip": {"run.seed": [1, 2]},
+                             "figures": ["side_views", "fig4_series"]}, **tables})
+    root = tmp_path / "one"
+    x = np.linspace(-0.95, 0.95, 39)
+    for p in study.points:
+        folder = root / p.folder_name
+        folder.mkdir(parents=True)
+        y = LambdaModel(0.45, 0.3, p.config.lam())(x, 0.0, 0.0, follow_wall=True)
+        with open(folder / "profile.csv", "w") as fh:
+            fh.write("x_over_R,y_over_R,y_std_over_R,n_samples\n")
+            fh.writelines(f"{a!r},{b!r},0.002,50\n" for a, b in zip(x, y))
+        (folder / "run.json").write_text(json.dumps({"derived": {"config_hash": p.hash, "Lambda": p.config.lam()}}))
+    logged = []
+    summary = summarize(study, root, log=logged.append, figures=True)
+    assert summary["joint_fit"] is None
+    assert any(n.startswith("joint fit not made: 1 independent condition(s)") for n in summary["notes"])
+    assert any("joint fit not made over 2 run(s)" in line for line in logged)
+    assert (root / "side_views.png").stat().st_size > 1000 and (root / "fig4_series.png").is_file()
+
+
 def test_joint_fit_bad_input():
     with pytest.raises(InputError):
         joint_fit([(X, X)], [0.3, 0.4])

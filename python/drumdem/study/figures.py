@@ -114,20 +114,15 @@ def side_views_figure(ctx, columns=None, panels=None, captions=None, title=None)
         head = f"{chr(ord('a') + k)}) {captions[k]}\n" if captions else ""
         if isinstance(entry, str):  # a case of the paper not run here
             ax.set_title(head.rstrip(), fontsize=9)
-            _circle(ax, color="0.8")
-            ax.text(0.5, 0.5, textwrap.fill(entry, 30), ha="center", va="center", fontsize=8,
-                    transform=ax.transAxes)
-            ax.set_xlim(-1.05, 1.05)
-            ax.set_ylim(-1.05, 1.05)
-            ax.set_aspect("equal")
-            ax.axis("off")
+            _empty_panel(ax, entry)
             continue
         p = pts[entry]
         run = byidx.get(p.index)
         ax.set_title(f"{head}{p.label}\nΛ={p.config.lam():.3f}", fontsize=9)
-        if run is None:
-            ax.text(0.5, 0.5, f"{ctx.rows[p.index]['status']}", ha="center", va="center", transform=ax.transAxes)
-            ax.axis("off")
+        if run is None:  # not complete: the same empty drum, with the run's state
+            status = ctx.rows[p.index]["status"]
+            _empty_panel(ax, {"todo": "not started", "partial": "in flight (checkpointed)",
+                              "running": "in flight"}.get(status, status))
             continue
         prof = run.profile
         if p.index in fields:
@@ -153,6 +148,18 @@ def side_views_figure(ctx, columns=None, panels=None, captions=None, title=None)
         fig.colorbar(mesh, ax=list(axes.flat), label="mean speed [m/s] (flow.csv, one scale)", shrink=0.8)
     fig.suptitle(title or f"{ctx.study.name}: side views", fontsize=11)
     return fig, norm
+
+
+def _empty_panel(ax, text):
+    """A panel without a run: the drum's outline and a line saying why, laid out as the
+    panels with a run (same limits and aspect, so the titles line up)."""
+    _circle(ax, color="0.8")
+    ax.text(0.5, 0.5, textwrap.fill(text, 30), ha="center", va="center", fontsize=8,
+            transform=ax.transAxes)
+    ax.set_xlim(-1.05, 1.05)
+    ax.set_ylim(-1.05, 1.05)
+    ax.set_aspect("equal")
+    ax.axis("off")
 
 
 def _shape_text(row):

@@ -21,7 +21,7 @@ from ..compare import group_difference, run_summary
 from ..config import G
 from ..fileio import atomic_open, fmt_csv as _fmt_csv, get_path as _get, jsonable, number_or_none as _num
 from ..fileio import read_csv_columns as _read_csv_columns
-from ..fit import beyond_plates, fit_profile, joint_fit, read_profile_csv
+from ..fit import beyond_plates, fit_profile, joint_fit, joint_fit_identified, read_profile_csv
 from ..measure import Eq1Fit, eq1_pairs, fit_eq1
 from ..model import LambdaModel, predicted_s_index
 from .expansion import RUN_JSON, Study, StudyPoint, _format_value
@@ -229,7 +229,8 @@ class SummaryContext:
 
     def jf_title(self):
         if self.jf is None:
-            return "joint fit unavailable"
+            return ("joint fit not made: μ_i, μ_w not identified by these runs"
+                    if getattr(self, "jf_why", None) else "joint fit unavailable")
         parts = [f"μ_i={self.jf.mu_i:.3f}±{self.jf.mu_i_error:.3f}"]
         parts += [f"μ_w={v:.2f}±{self.jf.mu_w_error[g]:.2f}" + (f" ({g})" if len(self.jf.mu_w) > 1 else "")
                   + (" > plates' μ: read as β"
@@ -575,10 +576,15 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, fi
                "runs": rows, "joint_fit": None, "figures": {}, "notes": []}
 
     # the joint fit, shared by the figures
-    jf = None
+    jf, jf_why = None, None
     if runs:
+        groups = [_mu_w_group(r) for r in runs]
+        jf_why = joint_fit_identified([r.lam for r in runs], groups)
+        if jf_why:
+            summary["notes"].append(f"joint fit not made: {jf_why}")
+            log(f"joint fit not made over {len(runs)} run(s): {jf_why}")
+    if runs and not jf_why:
         try:
-            groups = [_mu_w_group(r) for r in runs]
             jf = joint_fit([r.profile for r in runs], [r.lam for r in runs], groups=groups)
             summary["joint_fit"] = dict(jf.as_dict(), points=[r.point.index for r in runs])
             mw, mwe = jf.single_mu_w
@@ -604,6 +610,7 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, fi
 
     # the numbers of every figure, then (with ``figures``) the figure drawn from them
     ctx = SummaryContext(study, root, runs, jf, rows, log)
+    ctx.jf_why = jf_why
     for name, opts in study.figures:
         key = figure_key(name, opts)
         try:
