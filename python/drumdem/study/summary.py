@@ -212,10 +212,12 @@ def _group_plate_mu(runs, group):
 
 class SummaryContext:
     """What the numbers and the figures of a study see: the study, its folder, the complete
-    runs, the joint fit (or None), the summary rows and the log."""
+    runs, the joint fit (or None, with ``jf_why`` when the runs do not identify one), the
+    summary rows and the log."""
 
-    def __init__(self, study, root, runs, jf, rows, log):
+    def __init__(self, study, root, runs, jf, rows, log, jf_why=None):
         self.study, self.root, self.runs, self.jf, self.rows, self.log = study, root, runs, jf, rows, log
+        self.jf_why = jf_why
 
     def index(self, run):
         return self.runs.index(run)
@@ -230,7 +232,7 @@ class SummaryContext:
     def jf_title(self):
         if self.jf is None:
             return ("joint fit not made: μ_i, μ_w not identified by these runs"
-                    if getattr(self, "jf_why", None) else "joint fit unavailable")
+                    if self.jf_why else "joint fit unavailable")
         parts = [f"μ_i={self.jf.mu_i:.3f}±{self.jf.mu_i_error:.3f}"]
         parts += [f"μ_w={v:.2f}±{self.jf.mu_w_error[g]:.2f}" + (f" ({g})" if len(self.jf.mu_w) > 1 else "")
                   + (" > plates' μ: read as β"
@@ -609,8 +611,7 @@ def summarize(study: Study, root, outcomes: dict | None = None, *, log=print, fi
             log(f"warning: joint fit failed ({err})")
 
     # the numbers of every figure, then (with ``figures``) the figure drawn from them
-    ctx = SummaryContext(study, root, runs, jf, rows, log)
-    ctx.jf_why = jf_why
+    ctx = SummaryContext(study, root, runs, jf, rows, log, jf_why)
     for name, opts in study.figures:
         key = figure_key(name, opts)
         try:
