@@ -160,8 +160,19 @@ def test_paper_panels_lay_the_runs_out_as_the_paper_with_their_shape_numbers(tmp
         k: summary["runs"][2][k] for k in ("slope_foot", "slope_top")}
     assert b == {"panel": "b", "caption": "longer drum", "point": None, "status": "not run",
                  "text": "L = 50 d: not run (its cost)"}
+    assert {k: a[k] for k in ("S_blocks", "S_blocks_err")} == {
+        k: summary["runs"][2][k] for k in ("S_blocks", "S_blocks_err")}
     bare = summarize(study, root, log=quiet, figures=False)
     assert _without_files(bare["figures"]) == _without_files(summary["figures"])
+
+
+def test_paper_panels_print_the_s_index_with_its_block_error_not_the_surface_spread():
+    from drumdem.study.figures import _shape_text
+    row = {"S": 0.0027, "S_err": 0.013, "S_blocks": 0.0016, "S_blocks_err": 0.0025,
+           "slope_foot": 0.537, "slope_foot_err": 0.002, "slope_top": 0.470, "slope_top_err": 0.002}
+    assert _shape_text(row).splitlines()[0] == "S = 0.002 ± 0.003"
+    older = {k: v for k, v in row.items() if not k.startswith("S_blocks")}   # a summary from before the column
+    assert _shape_text(older).splitlines()[0] == "S = 0.003 ± 0.013"
 
 
 @pytest.mark.parametrize("change, key", [

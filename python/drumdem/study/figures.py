@@ -169,7 +169,10 @@ def _shape_text(row):
         if v is None:
             return "–"
         return f"{v:.3f}" + (f" ± {e:.3f}" if e is not None else "")
-    return f"S = {pm('S')}\nfoot slope {pm('slope_foot')}\ntop slope {pm('slope_top')}"
+    # S with its block error (S_err, the spread of the instantaneous surface, would bury
+    # an S of a few 0.001 under ± 0.01); older summaries without it fall back to S
+    s_key = "S_blocks" if row.get("S_blocks") is not None else "S"
+    return f"S = {pm(s_key)}\nfoot slope {pm('slope_foot')}\ntop slope {pm('slope_top')}"
 
 
 def draw_side_views(ctx, numbers, plot, columns=None):

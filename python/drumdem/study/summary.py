@@ -78,7 +78,8 @@ class _Run:
         return self._layer
 
 
-SUMMARY_COLUMNS = ("point", "label", "status", "N", "Lambda", "Fr", "S", "S_err", "slope_centre", "slope_edge",
+SUMMARY_COLUMNS = ("point", "label", "status", "N", "Lambda", "Fr", "S", "S_err", "S_blocks", "S_blocks_err",
+                   "slope_centre", "slope_edge",
                    "mean_slope", "mean_slope_err", "slope_foot", "slope_foot_err", "slope_top", "slope_top_err",
                    "asymmetry", "asymmetry_err", "a3", "a3_err", "omega_bed_over_omega", "omega_bed_over_omega_err",
                    "steady_from_rotations", "steady_in_window", "shear_rate", "h_over_d", "a_measured", "Lambda_a",
@@ -101,6 +102,10 @@ def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | Non
                 # even where S itself is ~0 (the plates then raise the whole surface)
                 "slope_centre": _num(_get(res, "s_index", "s_c")),
                 "slope_edge": _num(_get(res, "s_index", "s_e")),
+                # the same S index unweighted, its error from blocks of the window: what varies
+                # between stretches of the run, where S_err is the instantaneous surface's spread
+                "S_blocks": _num(_get(res, "shape", "S", "value")),
+                "S_blocks_err": _num(_get(res, "shape", "S", "error")),
                 # each end alone and the cubic term (the S index pools both ends), errors from
                 # blocks of the window; the bed's own rotation rate (slip on the cylinder)
                 **{f"{k}{suf}": _num(_get(res, "shape", k, part))
@@ -471,7 +476,7 @@ def paper_panels_numbers(ctx, file, panels, captions=None, title=None):
     return {"title": title, "panels": out}, None
 
 
-PANEL_NUMBERS = ("Lambda", "Fr", "N", "S", "S_err", "slope_foot", "slope_foot_err", "slope_top",
+PANEL_NUMBERS = ("Lambda", "Fr", "N", "S", "S_err", "S_blocks", "S_blocks_err", "slope_foot", "slope_foot_err", "slope_top",
                  "slope_top_err", "mean_slope", "mean_slope_err", "omega_bed_over_omega")
 
 
