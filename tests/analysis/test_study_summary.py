@@ -171,7 +171,7 @@ def test_paper_panels_print_the_s_index_with_its_block_error_not_the_surface_spr
     row = {"S": 0.0027, "S_err": 0.013, "S_blocks": 0.0016, "S_blocks_err": 0.0025,
            "slope_foot": 0.537, "slope_foot_err": 0.002, "slope_top": 0.470, "slope_top_err": 0.002}
     assert _shape_text(row).splitlines()[0] == "S = 0.002 ± 0.003"
-    older = {k: v for k, v in row.items() if not k.startswith("S_blocks")}   # a summary from before the column
+    older = {k: v for k, v in row.items() if not k.startswith("S_blocks")}   # a run recorded without results.shape
     assert _shape_text(older).splitlines()[0] == "S = 0.003 ± 0.013"
 
 

@@ -170,7 +170,7 @@ def _shape_text(row):
             return "–"
         return f"{v:.3f}" + (f" ± {e:.3f}" if e is not None else "")
     # S with its block error (S_err, the spread of the instantaneous surface, would bury
-    # an S of a few 0.001 under ± 0.01); older summaries without it fall back to S
+    # an S of a few 0.001 under ± 0.01); a run recorded without results.shape has only S
     s_key = "S_blocks" if row.get("S_blocks") is not None else "S"
     return f"S = {pm(s_key)}\nfoot slope {pm('slope_foot')}\ntop slope {pm('slope_top')}"
 

@@ -476,8 +476,8 @@ def paper_panels_numbers(ctx, file, panels, captions=None, title=None):
     return {"title": title, "panels": out}, None
 
 
-PANEL_NUMBERS = ("Lambda", "Fr", "N", "S", "S_err", "S_blocks", "S_blocks_err", "slope_foot", "slope_foot_err", "slope_top",
-                 "slope_top_err", "mean_slope", "mean_slope_err", "omega_bed_over_omega")
+PANEL_NUMBERS = ("Lambda", "Fr", "N", "S", "S_err", "S_blocks", "S_blocks_err", "slope_foot", "slope_foot_err",
+                 "slope_top", "slope_top_err", "mean_slope", "mean_slope_err", "omega_bed_over_omega")
 
 
 # figure name → its numbers (summary.json "figures"[name], and the top-level "collapse",
