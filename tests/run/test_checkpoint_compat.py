@@ -17,7 +17,8 @@ CHECKPOINTS = sorted((ROOT / "results").glob("*/*/checkpoint.npz"))
 
 
 @pytest.mark.skipif(not CHECKPOINTS, reason="no committed checkpoint")
-@pytest.mark.parametrize("path", CHECKPOINTS, ids=lambda p: p.parent.name[-10:])
+# ids as a list: an ids function would be called on pytest's placeholder when none is committed
+@pytest.mark.parametrize("path", CHECKPOINTS, ids=[p.parent.name[-10:] for p in CHECKPOINTS])
 def test_committed_checkpoint_loads_and_saves_back_the_same_arrays(path, tmp_path):
     cfg = RunConfig(json.loads((path.parent / "config.json").read_text())["config"])
     folder = tmp_path / "run"

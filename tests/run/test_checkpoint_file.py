@@ -79,8 +79,12 @@ def test_packing_shrinks_the_engine_arrays(tmp_path):
     assert ratio < 0.9, ratio
 
 
-@pytest.mark.parametrize("path", sorted(Path(ROOT, "results").glob("*/*/checkpoint.npz")),
-                         ids=lambda p: p.parent.name[-10:])
+COMMITTED = sorted(Path(ROOT, "results").glob("*/*/checkpoint.npz"))
+
+
+# ids as a list: with no run in flight the list is empty and the test is skipped (an ids
+# function would be called on pytest's placeholder)
+@pytest.mark.parametrize("path", COMMITTED, ids=[p.parent.name[-10:] for p in COMMITTED])
 def test_committed_checkpoints_pack_losslessly_and_smaller(path):
     """Each checkpoint of a run in flight: pack -> unpack restores every array, and the
     packed archive deflates to at most 0.92 of the unpacked one (0.83-0.89 measured)."""
