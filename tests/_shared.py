@@ -14,6 +14,11 @@ DRUMDEM = str(ROOT / "drumdem")                      # the CLI
 DATA = ROOT / "tests" / "data"
 TINY_TOML = DATA / "tiny.toml"                       # the tiny drum (N ≈ 460)
 REGRESSION = DATA / "regression"                     # committed references (scripts/make_regression_refs.py)
+# the latest checkpoint of every long run in flight (results/<study>/<run>/checkpoint.npz),
+# and their test ids as a list (an ids function would be called on pytest's placeholder when
+# no run is in flight)
+COMMITTED_CHECKPOINTS = sorted((ROOT / "results").glob("*/*/checkpoint.npz"))
+CHECKPOINT_IDS = [p.parent.name[-10:] for p in COMMITTED_CHECKPOINTS]
 
 
 def cli_env(env=None):

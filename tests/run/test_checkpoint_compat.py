@@ -12,13 +12,11 @@ from drumdem import checkpoint_file
 from drumdem.config import RunConfig
 from drumdem.protocol import CHECKPOINT, DrumRun, make_engine
 
-from _shared import ROOT
-CHECKPOINTS = sorted((ROOT / "results").glob("*/*/checkpoint.npz"))
+from _shared import CHECKPOINT_IDS, COMMITTED_CHECKPOINTS
 
 
-@pytest.mark.skipif(not CHECKPOINTS, reason="no committed checkpoint")
-# ids as a list: an ids function would be called on pytest's placeholder when none is committed
-@pytest.mark.parametrize("path", CHECKPOINTS, ids=[p.parent.name[-10:] for p in CHECKPOINTS])
+@pytest.mark.skipif(not COMMITTED_CHECKPOINTS, reason="no committed checkpoint")
+@pytest.mark.parametrize("path", COMMITTED_CHECKPOINTS, ids=CHECKPOINT_IDS)
 def test_committed_checkpoint_loads_and_saves_back_the_same_arrays(path, tmp_path):
     cfg = RunConfig(json.loads((path.parent / "config.json").read_text())["config"])
     folder = tmp_path / "run"

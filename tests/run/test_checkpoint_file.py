@@ -7,14 +7,13 @@ from __future__ import annotations
 import io
 import json
 import zlib
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from drumdem import checkpoint_file as cf
 
-from _shared import ROOT
+from _shared import CHECKPOINT_IDS, COMMITTED_CHECKPOINTS
 
 
 def drum_like_state(n=4000, seed=3) -> dict:
@@ -79,12 +78,8 @@ def test_packing_shrinks_the_engine_arrays(tmp_path):
     assert ratio < 0.9, ratio
 
 
-COMMITTED = sorted(Path(ROOT, "results").glob("*/*/checkpoint.npz"))
-
-
-# ids as a list: with no run in flight the list is empty and the test is skipped (an ids
-# function would be called on pytest's placeholder)
-@pytest.mark.parametrize("path", COMMITTED, ids=[p.parent.name[-10:] for p in COMMITTED])
+@pytest.mark.skipif(not COMMITTED_CHECKPOINTS, reason="no committed checkpoint")
+@pytest.mark.parametrize("path", COMMITTED_CHECKPOINTS, ids=CHECKPOINT_IDS)
 def test_committed_checkpoints_pack_losslessly_and_smaller(path):
     """Each checkpoint of a run in flight: pack -> unpack restores every array, and the
     packed archive deflates to at most 0.92 of the unpacked one (0.83-0.89 measured)."""
