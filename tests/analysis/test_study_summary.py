@@ -286,3 +286,34 @@ def test_the_study_command_leaves_an_up_to_date_summary_alone(tmp_path, capsys):
     assert (root / "summary.json").read_bytes() == first
     assert main(args + ["--only-summary"]) == 0
     assert json.loads((root / "summary.json").read_text())["inputs"] == json.loads(first)["inputs"]
+
+
+def test_summary_flags_a_single_profile_mu_w_above_the_plates_friction(tmp_path):
+    """fit_beyond_plates: a one-profile Eq. 7 fit whose μ_w exceeds the plates' μ by more than
+    two standard errors is no wall friction (on frictionless plates, any such μ_w is the fit's
+    degeneracy); within two errors, below the plates' μ, or without plates it is not flagged."""
+    import csv
+
+    cases = [  # (plates' μ, periodic, fitted μ_w, its error, expected flag)
+        (0.0, False, 0.76, 0.28, "true"),     # frictionless plates: 0.76 > 2 × 0.28
+        (0.0, False, 0.40, 0.28, "false"),    # ... within two errors of 0
+        (0.3, False, 0.76, 0.28, "false"),    # 0.46 above 0.3: within two errors
+        (0.3, False, 0.95, 0.20, "true"),
+        (0.3, False, 0.20, 0.05, "false"),    # below the plates' μ: a wall friction
+        (0.3, True, 0.90, 0.01, ""),          # periodic: no plates, no flag
+    ]
+    study = Study({"study": {"name": "flag", "zip": {
+        "walls.plates.mu": [c[0] for c in cases], "drum.periodic": [c[1] for c in cases],
+        "run.seed": list(range(1, len(cases) + 1))}}, **TABLES})
+    root = tmp_path / "flag"
+    for p, (_, _, mu_w, err, _) in zip(study.points, cases):
+        folder = root / p.folder_name
+        folder.mkdir(parents=True)
+        _write_profile(folder, p.config.lam(), noise=0.002)
+        fit = {"values": {"mu_i": 0.3, "mu_w": mu_w, "y0": 0.0}, "errors": {"mu_i": 0.01, "mu_w": err}}
+        (folder / "run.json").write_text(json.dumps(
+            {"derived": {"config_hash": p.hash}, "results": {"fit": fit}}))
+    summarize(study, root, log=lambda *a: None, figures=False)
+    with open(root / "summary.csv", newline="") as fh:
+        flags = [row["fit_beyond_plates"] for row in csv.DictReader(fh)]
+    assert flags == [c[4] for c in cases]

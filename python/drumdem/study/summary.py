@@ -84,7 +84,7 @@ SUMMARY_COLUMNS = ("point", "label", "status", "N", "Lambda", "Fr", "S", "S_err"
                    "asymmetry", "asymmetry_err", "a3", "a3_err", "omega_bed_over_omega", "omega_bed_over_omega_err",
                    "steady_from_rotations", "steady_in_window", "shear_rate", "h_over_d", "a_measured", "Lambda_a",
                    "fit_mu_i", "fit_mu_i_err", "fit_mu_w", "fit_mu_w_err", "fit_y0",
-                   "fit_unphysical", "mu_i_ref", "beta", "beta_err",
+                   "fit_unphysical", "fit_beyond_plates", "mu_i_ref", "beta", "beta_err",
                    "eq1_mu_i", "eq1_mu_i_err", "eq1_mu_w", "eq1_mu_w_err", "eq1_unphysical",
                    "max_overlap_over_d", "fill_fraction", "wall_time_s", "resumed",
                    "config_hash", "folder", "error")
@@ -124,6 +124,9 @@ def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | Non
                 # a single-profile fit with μ_i or μ_w < 0 fits nothing physical: say so
                 "fit_unphysical": (None if _get(res, "fit", "values") is None else
                                    any((_num(_get(res, "fit", "values", k)) or 0.0) < 0 for k in ("mu_i", "mu_w"))),
+                # ... and one whose μ_w exceeds the plates' own μ (by > 2σ) is no wall friction:
+                # on frictionless plates any such μ_w is the fit's degeneracy (read β, fit.beyond_plates)
+                "fit_beyond_plates": _fit_beyond_plates(res, p.config, d["Fr"]),
                 "eq1_mu_i": _num(_get(res, "eq1", "mu_i")), "eq1_mu_i_err": _num(_get(res, "eq1", "mu_i_error")),
                 "eq1_mu_w": _num(_get(res, "eq1", "mu_w")), "eq1_mu_w_err": _num(_get(res, "eq1", "mu_w_error")),
                 # the same for the run's Eq. 1 fit (tan φ against h/L)
@@ -141,6 +144,17 @@ def _row(study: Study, p: StudyPoint, folder: Path, status: str, rec: dict | Non
             if row.get(k) is None:
                 row[k] = v
     return row
+
+
+def _fit_beyond_plates(res: dict, config, froude: float) -> bool | None:
+    """Whether the run's single-profile Eq. 7 fit puts μ_w above the plates' friction
+    coefficient by more than two standard errors (:func:`drumdem.fit.beyond_plates`); None
+    without such a fit or without plates (the periodic drum fits no μ_w)."""
+    mu_w = _num(_get(res, "fit", "values", "mu_w"))
+    if mu_w is None or config["drum"]["periodic"]:
+        return None
+    err = _num(_get(res, "fit", "errors", "mu_w"))
+    return beyond_plates({"mu_w": mu_w}, config.contact("plates")["mu"], froude, err) is not None
 
 
 def _shape_from_files(run) -> dict:
