@@ -5,7 +5,7 @@
 
 Reads every complete run (run.json + profile.csv) under the study folders (default:
 results/stiffness_s — its s >= 0.1 runs —, results/s_vs_froude, results/s_vs_lambda,
-results/paper40), and writes to --out:
+results/paper40, results/fig4b), and writes to --out:
 
 - ``runs.csv``: one row per run: Λ, Fr, plate friction, periodic, the measured shape (S,
   mean/foot/top slopes), the measured shear constant a and bed rotation ω_b/Ω, and for each
@@ -45,7 +45,8 @@ from drumdem.compare import run_summary  # noqa: E402
 from drumdem.metrics import COLLAPSE_X_MAX, measured_shear, s_index, shape_metrics  # noqa: E402
 from drumdem.model import LambdaModel  # noqa: E402
 
-DEFAULT_STUDIES = ("results/stiffness_s", "results/s_vs_froude", "results/s_vs_lambda", "results/paper40")
+DEFAULT_STUDIES = ("results/stiffness_s", "results/s_vs_froude", "results/s_vs_lambda", "results/paper40",
+                   "results/fig4b")
 MIN_STIFFNESS = 0.1     # s = 0.01 misses s = 1 (results/stiffness_s): left out
 SHAPE = ("S", "mean_slope", "slope_foot", "slope_top")
 

@@ -249,7 +249,7 @@ def test_every_study_file_expands(path, monkeypatch):
     expected = {"fig2": {0.428}, "fig2_fast": {0.855}, "fig4": {0.428, 0.214, 0.107, 0.053, 0.0}, "fig5": {0.302},
                 "fig5_fast": {0.855, 0.428},
                 "stiffness": {0.302}, "paper-fig2": {0.428}, "paper-fig4": {0.302, 0.06, 0.01},
-                "paper-fig5": {0.302}, "stiffness_s": {0.855}, "paper40": {0.302, 0.0, 0.214},
+                "paper-fig5": {0.302}, "stiffness_s": {0.855}, "paper40": {0.302, 0.0, 0.214, 0.06},
                 "paper-large": {0.06, 0.428, 0.302}, "s_vs_froude": {0.428, 1.047, 0.605, 0.74},
                 "s_vs_lambda": {0.428, 0.214, 0.0}, "fig5_circles": {0.302}, "fig4b": {0.06}}[s.name]
     assert lams == expected
