@@ -6,8 +6,9 @@
 # bit):
 #   1. the s = 0.1 re-runs of the scaled studies with the slip cap still to finish (fig5_fast,
 #      fig2, fig2_fast, stiffness, fig4: complete studies are skipped at once);
-#   2. the paper's own drums (studies/paper40.toml: Fig. 4a, the periodic drum, Fig. 2);
-#   3. the paper's Fig. 4b (studies/fig4b.toml, 190 476 grains: days of both cores).
+#   2. the paper's own drums (studies/paper40.toml: Fig. 4a, the periodic drum, Fig. 2; its
+#      point 4 is Fig. 4b, read from results/fig4b and never run there);
+#   3. the paper's Fig. 4b (studies/fig4b.toml, 190 476 grains: ~60 h of both cores).
 # Why one run on two threads: on the 2-vCPU EPYC host, Fig. 4a's drum alone on two threads did
 # 1.87e7 particle-steps/s, where it did 6.7e6 on one thread beside fig4's L = 20 d drum
 # (9.97e6): 1.12x the throughput of the pair (on the Xeon host 0.77-0.93x, median ~0.90), and
