@@ -15,7 +15,8 @@ from .measurements import SERIES_KEYS
 from .metrics import block_mean, steady_state
 
 __all__ = ["read_checkpoint", "checkpointed_run", "engine_state", "samples_done", "rotations_done",
-           "run_progress", "progress_numbers", "segment_rate", "so_far"]
+           "run_progress", "progress_numbers", "segment_rate", "so_far", "measured_rates", "nearest_rate",
+           "rates_here", "nearest_price", "hours_text"]
 
 ROTATING = ("spin", "window")
 
@@ -164,6 +165,99 @@ def segment_rate(meta, config) -> tuple[float, float] | None:
     if wall < 600 or rot <= rot0:
         return None
     return (rot - rot0) / wall * 3600, rot
+
+
+def measured_rates(results, cpu, cores) -> list[dict]:
+    """The in-run rates of the runs under ``results/<study>/<run>/`` that ran alone on a
+    machine like this one (the CPU named ``cpu``, all its ``cores`` threads on the run):
+    particle-steps per second of the rotating phase, from a complete run's run.json
+    (``timings.rotate_particle_steps_per_s``) or a run in flight's latest segment
+    (progress_numbers). Each a dict: N, rate, where (the run folder), done, backend. They price a run
+    not started yet by the nearest-sized one measured (nearest_rate): the cost of a grain grows
+    with the drum once its state outgrows the cache, several-fold between 10 000 and 190 000
+    grains, so one reference rate misprices the large drums. A checkpoint whose segments do
+    not name their CPU (written before they did) counts when its thread count matches."""
+    from .config import RunConfig
+
+    out = []
+    root = Path(results)
+    if not root.is_dir():
+        return out
+    for folder in sorted(root.glob("*/*/")):
+        try:
+            rj = folder / "run.json"
+            if rj.is_file():
+                rec = json.loads(rj.read_text(encoding="utf-8"))
+                m, eng = rec.get("machine") or {}, rec.get("engine") or {}
+                rate = (rec.get("timings") or {}).get("rotate_particle_steps_per_s")
+                threads = {(sg.get("engine") or {}).get("threads") for sg in rec.get("segments") or []} \
+                    or {eng.get("threads")}
+                if m.get("cpu") == cpu and m.get("cores") == cores and threads == {cores} \
+                        and isinstance(rate, (int, float)) and rate > 0:
+                    out.append({"N": int(rec["derived"]["N"]), "rate": float(rate), "where": folder, "done": True,
+                                "backend": eng.get("backend", "native")})
+                continue
+            if not (folder / "checkpoint.npz").is_file() or not (folder / "config.json").is_file():
+                continue
+            config = RunConfig(json.loads((folder / "config.json").read_text(encoding="utf-8"))["config"])
+            with np.load(folder / "checkpoint.npz", allow_pickle=False) as z:
+                meta = json.loads(bytes(z["meta"]).decode())
+            seg = (meta.get("segments") or [{}])[-1]
+            if seg.get("cpu", cpu) != cpu or (seg.get("engine") or {}).get("threads") != cores:
+                continue
+            _, rate, _ = progress_numbers(folder, config, (meta, None))
+            if rate:
+                out.append({"N": config.grain_count(), "rate": float(rate), "where": folder, "done": False,
+                            "backend": (seg.get("engine") or {}).get("backend", "native")})
+        except (OSError, ValueError, KeyError, TypeError, AttributeError):
+            continue   # not a run folder, or one this cannot read: it prices nothing
+    return out
+
+
+def nearest_rate(rates, n, backend="native") -> dict | None:
+    """The rate to price an ``n``-grain run of ``backend`` at from measured_rates: the median
+    of that backend's runs within 10 % of the grain count nearest to ``n`` (in ratio); None
+    without any. A dict: rate, N (the nearest grain count), runs (how many the median is
+    over), where (a folder of that size, a run in flight before a complete one)."""
+    rates = [r for r in rates if r.get("backend", "native") == backend]
+    if not rates or n <= 0:
+        return None
+    best = min(rates, key=lambda r: (abs(math.log(r["N"] / n)), r["done"]))
+    near = [r for r in rates if abs(math.log(r["N"] / best["N"])) <= math.log(1.1)]
+    return {"rate": float(np.median([r["rate"] for r in near])), "N": best["N"], "runs": len(near),
+            "where": best["where"]}
+
+
+def rates_here(*trees, backend="native") -> list[dict]:
+    """measured_rates of each results tree (deduplicated) for this machine: its CPU name and
+    the cores this process may use."""
+    import os
+
+    from .protocol import cpu_name
+
+    cpu, cores = cpu_name(), len(os.sched_getaffinity(0))
+    unique = {}
+    for t in trees:   # each tree once, named as first given
+        unique.setdefault(Path(t).resolve(), Path(t))
+    return [r for t in unique.values() for r in measured_rates(t, cpu, cores)]
+
+
+def hours_text(hours) -> str:
+    """A duration for the dry-runs' price lines: ~12 h, ~2.5 h, ~40 min."""
+    return f"~{hours:.0f} h" if hours >= 10 else f"~{hours:.1f} h" if hours >= 1 else f"~{hours * 60:.0f} min"
+
+
+def nearest_price(near, n, steps_left, where) -> str:
+    """The line pricing ``steps_left`` particle-steps of an ``n``-grain run at nearest_rate's
+    ``near`` (``where``: how to name its folder), with the bound it is when the sizes differ."""
+    ratio, hours = n / near["N"], steps_left / near["rate"] / 3600
+    # a larger drum's state outgrows the cache further: its grains cost more, never less; a
+    # smaller one's may cost more or less (less cache traffic, more of the per-step overhead)
+    return (f"at the in-run rate of the nearest-sized run measured on this machine ({where}, {near['N']} grains"
+            + (f", median of {near['runs']} runs" if near["runs"] > 1 else "")
+            + f": {near['rate']:.2g}/s): " + hours_text(hours)
+            + (f" (a drum of {ratio:.2g}× its grains: read it as a lower bound)" if ratio > 1.1 else
+               f" (measured on a drum of {1 / ratio:.2g}× its grains)" if ratio < 1 / 1.1 else ""))
 
 
 def so_far(series, config, omega) -> str | None:

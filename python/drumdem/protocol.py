@@ -145,19 +145,22 @@ def code_version(root=None) -> dict:
     return info
 
 
-def machine_info() -> dict:
-    cpu = platform.processor()
+def cpu_name() -> str:
+    """The CPU's model name (/proc/cpuinfo), else what platform says."""
     try:
         with open("/proc/cpuinfo") as fh:
             for line in fh:
                 if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
+                    return line.split(":", 1)[1].strip()
     except OSError:
         pass
+    return platform.processor()
+
+
+def machine_info() -> dict:
     return {
         "hostname": socket.gethostname(),
-        "cpu": cpu,
+        "cpu": cpu_name(),
         "cores": len(os.sched_getaffinity(0)),
         "platform": platform.platform(),
         "python": sys.version.split()[0],
@@ -533,7 +536,8 @@ class DrumRun:
         # each segment of a run (the first and every resume) records what ran it
         state.setdefault("segments", []).append({
             "code": code_version(), "engine": engine.info(), "fingerprint": self._fingerprint,
-            "hostname": socket.gethostname(), "started": time.time(), "phase": state["phase"],
+            "hostname": socket.gethostname(), "cpu": cpu_name(), "cores": len(os.sched_getaffinity(0)),
+            "started": time.time(), "phase": state["phase"],
             "simulated_time": engine.time})
         _atomic_json(self.out / "config.json", {"config": cfg.to_dict(), "derived": cfg.derived()})
 

@@ -633,6 +633,102 @@ def test_study_on_a_dask_cluster(tmp_path):
     assert not still, f"ports still listening: {sorted(still)}"
 
 
+def test_dry_run_prices_a_run_not_started_at_the_nearest_sized_run_measured_on_this_machine(
+        tmp_path, monkeypatch, capsys):
+    """A run with no rate of its own is priced at the in-run rate of the nearest-sized run
+    the results tree holds from a machine like this one (same CPU name, all its cores on the
+    run, same backend): complete runs (run.json) and runs in flight (their latest segment);
+    the median over the runs of that size; bounds said when the sizes differ."""
+    from drumdem import cli, protocol
+    from drumdem.progress import measured_rates, nearest_price, nearest_rate
+    from drumdem.config import RunConfig
+
+    cores = len(os.sched_getaffinity(0))
+    results = tmp_path / "results"
+
+    def complete(name, n, rate, cpu="Test CPU", threads=cores, backend="native"):
+        f = results / "old" / name
+        f.mkdir(parents=True)
+        eng = {"backend": backend, "threads": threads}
+        (f / "run.json").write_text(json.dumps({
+            "machine": {"cpu": cpu, "cores": cores}, "engine": eng, "derived": {"N": n},
+            "segments": [{"engine": eng}], "timings": {"rotate_particle_steps_per_s": rate}}))
+
+    complete("a", 10000, 3.0e7)
+    complete("b", 10500, 2.0e7)
+    complete("c", 10200, 2.6e7)               # the median of a, b, c: 2.6e7
+    complete("d", 40000, 9.0e9, cpu="Other")  # another machine: not counted
+    complete("e", 40000, 9.0e9, threads=cores + 1)   # not on all the machine's cores
+    complete("f", 40000, 9.0e9, backend="yade")      # another backend
+    (results / "old" / "g").mkdir()
+    (results / "old" / "g" / "run.json").write_text("not json")   # unreadable: prices nothing
+    # a run in flight with 200 000-odd grains: 0.25 rotation in its latest two hours
+    big = RunConfig({"drum": {"R_over_d": 40, "L_over_d": 50, "omega": 0.2},
+                     "protocol": {"transient_rotations": 1, "window_rotations": 1, "samples_per_rotation": 40}})
+    fl = results / "big" / "flight"
+    fl.mkdir(parents=True)
+    (fl / "config.json").write_text(json.dumps({"config": big.to_dict()}))
+    T = 2 * math.pi / 0.2
+    seg = {"phase": "spin", "started": 1000.0, "simulated_time": 3.0 + 0.25 * T, "cpu": "Test CPU",
+           "engine": {"backend": "native", "threads": cores}}
+    meta = {"phase": "spin", "chunk": 30, "omega": 0.2, "spin_start": 3.0, "segments": [seg],
+            "saved_at": 1000.0 + 7200.0, "saved_time": 3.0 + 0.5 * T, "timings": {"rotate": 9000.0}}
+    np.savez(fl / "checkpoint.npz", meta=np.frombuffer(json.dumps(meta).encode(), np.uint8))
+    big_rate = 0.25 / 7200 * big.cost()["steps_per_rotation"] * big.grain_count()
+
+    rates = measured_rates(results, "Test CPU", cores)
+    assert sorted((r["N"], r["backend"]) for r in rates) == [
+        (10000, "native"), (10200, "native"), (10500, "native"), (40000, "yade"), (big.grain_count(), "native")]
+    assert [r["rate"] for r in rates if not r["done"]] == [pytest.approx(big_rate)]
+    assert measured_rates(results, "Elsewhere", cores) == [] and measured_rates(tmp_path / "none", "x", 1) == []
+    near = nearest_rate(rates, 9000)
+    assert near["rate"] == pytest.approx(2.6e7) and near["runs"] == 3 and near["N"] == 10000
+    assert nearest_rate(rates, 150000)["rate"] == pytest.approx(big_rate)     # the nearest in ratio
+    assert nearest_rate(rates, 150000, backend="yade")["rate"] == 9.0e9     # its own backend's only
+    assert nearest_rate(rates, 150000, backend="lammps") is None and nearest_rate([], 5) is None
+
+    # the study's --dry-run: each todo run priced by it, and the total at those rates (the
+    # results tree here is the study folder's and the default one, results/ under the cwd)
+    monkeypatch.setattr(protocol, "cpu_name", lambda: "Test CPU")
+    monkeypatch.chdir(tmp_path)
+    path = write_study(tmp_path / "s.toml", {"name": "priced", "zip": {"drum.R_over_d": [8, 80], "drum.L_over_d": [3, 10]}})
+    assert cli.main(["study", str(path), "--out", str(results / "priced"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    s = Study.from_file(path)
+    small, large = (p.config for p in s.points)
+    at = [ln for ln in lines if "nearest-sized run measured on this machine" in ln]
+    assert len(at) == 2, out
+    h_small = small.cost()["particle_steps"] / 2.6e7 / 3600
+    h_large = large.cost()["particle_steps"] / big_rate / 3600
+
+    def hours(h):
+        return f"~{h:.0f} h" if h >= 10 else f"~{h:.1f} h" if h >= 1 else f"~{h * 60:.0f} min"
+
+    assert "median of 3 runs: 2.6e+07/s" in at[0] and hours(h_small) in at[0]
+    assert f"measured on a drum of {10000 / small.grain_count():.2g}× its grains" in at[0]
+    # 152 381 grains against the 190 476 in flight: the nearest, 1.25× the size
+    assert str(Path("results/big/flight")) in at[1] and hours(h_large) in at[1]
+    assert "measured on a drum of 1.2× its grains" in at[1]
+    # a drum larger than any measured: the price is a lower bound
+    near = nearest_rate(rates, 2 * big.grain_count())
+    assert "a drum of 2× its grains: read it as a lower bound" in nearest_price(near, 2 * big.grain_count(), 1e12, "x")
+    # ./drumdem run --dry-run prices a new run the same way
+    one_toml = tmp_path / "one.toml"
+    one_toml.write_text("".join(f"[{sec}]\n" + "".join(f"{k} = {_toml_value(v)}\n" for k, v in t.items())
+                                for sec, t in TINY.items()))
+    assert cli.main(["run", str(one_toml), "--dry-run", "--out", str(tmp_path / "runs" / "one")]) == 0
+    one = capsys.readouterr().out
+    assert "nearest-sized run measured on this machine" in one and "median of 3 runs" in one
+    assert f"{hours(h_small + h_large)} of one run at a time" in lines[-1]
+    assert "~2 min" in nearest_price({"N": 10, "rate": 1e3, "runs": 1}, 10, 1.2e5, "x")
+    # on another machine nothing is priced this way: the reference rate alone
+    monkeypatch.setattr(protocol, "cpu_name", lambda: "Elsewhere")
+    assert cli.main(["study", str(path), "--out", str(results / "priced"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "nearest-sized" not in out and "of one run at a time" not in out
+
+
 def test_dry_run_tells_how_far_a_run_is_and_how_its_surface_looks_so_far(tmp_path):
     """run_progress reads a checkpoint's metadata and per-sample series (nothing else): the
     rotations done, the hours, and block means of the last quarter rotation sampled."""

@@ -132,6 +132,7 @@ def test_resume_after_kill9_is_bit_identical(tmp_path, reference_run):
     segs = rec["segments"]
     assert len(segs) == rec["protocol"]["resumed"] + 1
     assert all(s["code"]["drumdem"] and s["fingerprint"] == segs[0]["fingerprint"] for s in segs)
+    assert all(s["cpu"] == rec["machine"]["cpu"] and s["cores"] == rec["machine"]["cores"] for s in segs)
     assert rec["code"] == segs[-1]["code"]  # the outputs name the code that wrote them
     assert segs[-1]["simulated_time"] > 0
     assert "saved_at" not in rec["protocol"] and "saved_at" not in json.dumps(rec)  # checkpoint-only fields

@@ -42,7 +42,7 @@ def register(sub):
 def dry_run_text(config, out, rate) -> str:
     """What ``--dry-run`` prints: the resolved run's derived numbers and cost, and the state
     of its folder (drumdem.progress)."""
-    from ..progress import progress_numbers, read_checkpoint, run_progress
+    from ..progress import nearest_price, nearest_rate, progress_numbers, rates_here, read_checkpoint, run_progress
     from ..study import point_status
 
     d, c, pr = config.derived(), config.cost(rate), config["protocol"]
@@ -79,6 +79,7 @@ def dry_run_text(config, out, rate) -> str:
                         + (", run by another process" if state == "running" else "") + ": use another --out")
     lines.append(f"  folder {out}: {words[state]}")
     prog = run_progress(out, config, loaded) if state in ("partial", "running") and not other else None
+    seg = None
     if prog:
         lines.append("    " + prog.replace("\n         ", "\n    "))
         if rot:
@@ -86,6 +87,13 @@ def dry_run_text(config, out, rate) -> str:
             left = (1 - frac) * c["particle_steps"]
             lines.append(f"    left: {left / 1e9:.3g} 1e9 particle-steps ({left / rate / 3600:.2f} h at {rate:.2g}/s"
                          + (f"; {left / seg / 3600:.1f} h at its latest segment's {seg:.2g}/s" if seg else "") + ")")
+    if rot and not seg and state not in ("done", "conflict") and not other:
+        # no rate of its own yet: the nearest-sized run measured on this machine (results/, and
+        # the tree the run folder is in)
+        frac = progress_numbers(out, config, loaded)[0] if prog else 0.0
+        near = nearest_rate(rates_here(Path("results"), out.parent.parent), d["N"], config["run"]["backend"])
+        if near:
+            lines.append("    " + nearest_price(near, d["N"], (1 - frac) * c["particle_steps"], str(near["where"])))
     return "\n".join(lines)
 
 

@@ -43,7 +43,7 @@ def register(sub):
 def main(args):
     from ..config import REFERENCE_RATE, parse_override
     from ..errors import InputError
-    from ..progress import progress_numbers, read_checkpoint, run_progress
+    from ..progress import hours_text, nearest_price, nearest_rate, progress_numbers, rates_here, read_checkpoint, run_progress
     from ..protocol import code_version
     from ..study import Study, current_summary, lock_holder, point_status, run_study, summarize
 
@@ -78,6 +78,9 @@ def main(args):
         rate = args.rate or REFERENCE_RATE
         total = left = 0.0
         measured = []   # (when its checkpoint was written, particle-steps/s of its latest segment, point)
+        unpriced = []   # (point, particle-steps left) of the runs with no rate of their own yet
+        own_hours = 0.0
+        rates = None    # in-run rates of the results tree's runs on this machine, read when needed
         for p in study.points:
             folder = study.folder(p, root)
             st = point_status(folder, p.hash)
@@ -100,15 +103,30 @@ def main(args):
             if st in ("done", "conflict"):
                 continue
             frac, seg, at = progress_numbers(folder, p.config, loaded)
-            left += (1 - frac) * c["particle_steps"]
+            steps_left = (1 - frac) * c["particle_steps"]
+            left += steps_left
             if seg:
                 measured.append((at or 0.0, seg, p.index))
+                own_hours += steps_left / seg / 3600
+            elif steps_left:
+                if rates is None:   # the results tree the study folder is in, and the default one
+                    rates = rates_here(study.default_root().parent, root.parent)
+                near = nearest_rate(rates, d["N"], p.config["run"]["backend"])
+                unpriced.append((p, steps_left, near))
+                if near:
+                    print("         " + nearest_price(near, d["N"], steps_left,
+                                                      study.folder_label(near["where"], root)))
         print(f"  cost: rotating phase, hours at {rate:.2g} particle-steps/s"
               + (" (two cores of the reference machine)" if args.rate is None else "")
               + f"; total {total:.1f} h")
         if left:
             line = f"  left: {left / 1e9:.1f} 1e9 particle-steps ({left / rate / 3600:.1f} h at {rate:.2g}/s)"
-            if measured:   # the most recently written: the machine the study runs on now
+            if unpriced and all(near for _, _, near in unpriced):
+                # each run at its own latest segment's rate, the others at the nearest-sized run's
+                hours = own_hours + sum(n / near["rate"] / 3600 for _, n, near in unpriced)
+                line += (f"; at the rates measured on this machine (a run's own latest segment, else the "
+                         f"nearest-sized run's), {hours_text(hours)} of one run at a time")
+            elif measured:   # the most recently written: the machine the study runs on now
                 at, seg, i = max(measured)
                 when = time.strftime(" (written %Y-%m-%d %H:%M)", time.localtime(at)) if at else ""
                 line += (f"; at the in-run rate of #{i}'s latest segment{when}, {seg:.2g} per run, "
