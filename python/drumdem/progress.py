@@ -199,13 +199,14 @@ def measured_rates(results, cpu, cores) -> list[dict]:
                 continue
             if not (folder / "checkpoint.npz").is_file() or not (folder / "config.json").is_file():
                 continue
-            config = RunConfig(json.loads((folder / "config.json").read_text(encoding="utf-8"))["config"])
-            with np.load(folder / "checkpoint.npz", allow_pickle=False) as z:
-                meta = json.loads(bytes(z["meta"]).decode())
-            seg = (meta.get("segments") or [{}])[-1]
+            loaded = read_checkpoint(folder)
+            if not isinstance(loaded, tuple):
+                continue
+            seg = (loaded[0].get("segments") or [{}])[-1]
             if seg.get("cpu", cpu) != cpu or (seg.get("engine") or {}).get("threads") != cores:
                 continue
-            _, rate, _ = progress_numbers(folder, config, (meta, None))
+            config = RunConfig(json.loads((folder / "config.json").read_text(encoding="utf-8"))["config"])
+            _, rate, _ = progress_numbers(folder, config, loaded)
             if rate:
                 out.append({"N": config.grain_count(), "rate": float(rate), "where": folder, "done": False,
                             "backend": (seg.get("engine") or {}).get("backend", "native")})
@@ -228,7 +229,7 @@ def nearest_rate(rates, n, backend="native") -> dict | None:
             "where": best["where"]}
 
 
-def rates_here(*trees, backend="native") -> list[dict]:
+def rates_here(*trees) -> list[dict]:
     """measured_rates of each results tree (deduplicated) for this machine: its CPU name and
     the cores this process may use."""
     import os

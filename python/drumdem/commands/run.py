@@ -79,7 +79,7 @@ def dry_run_text(config, out, rate) -> str:
                         + (", run by another process" if state == "running" else "") + ": use another --out")
     lines.append(f"  folder {out}: {words[state]}")
     prog = run_progress(out, config, loaded) if state in ("partial", "running") and not other else None
-    seg = None
+    frac, seg = 0.0, None
     if prog:
         lines.append("    " + prog.replace("\n         ", "\n    "))
         if rot:
@@ -90,7 +90,6 @@ def dry_run_text(config, out, rate) -> str:
     if rot and not seg and state not in ("done", "conflict") and not other:
         # no rate of its own yet: the nearest-sized run measured on this machine (results/, and
         # the tree the run folder is in)
-        frac = progress_numbers(out, config, loaded)[0] if prog else 0.0
         near = nearest_rate(rates_here(Path("results"), out.parent.parent), d["N"], config["run"]["backend"])
         if near:
             lines.append("    " + nearest_price(near, d["N"], (1 - frac) * c["particle_steps"], str(near["where"])))

@@ -78,7 +78,7 @@ def main(args):
         rate = args.rate or REFERENCE_RATE
         total = left = 0.0
         measured = []   # (when its checkpoint was written, particle-steps/s of its latest segment, point)
-        unpriced = []   # (point, particle-steps left) of the runs with no rate of their own yet
+        unpriced = []   # (particle-steps left, nearest_rate or None) of the runs with no rate of their own yet
         own_hours = 0.0
         rates = None    # in-run rates of the results tree's runs on this machine, read when needed
         for p in study.points:
@@ -112,7 +112,7 @@ def main(args):
                 if rates is None:   # the results tree the study folder is in, and the default one
                     rates = rates_here(study.default_root().parent, root.parent)
                 near = nearest_rate(rates, d["N"], p.config["run"]["backend"])
-                unpriced.append((p, steps_left, near))
+                unpriced.append((steps_left, near))
                 if near:
                     print("         " + nearest_price(near, d["N"], steps_left,
                                                       study.folder_label(near["where"], root)))
@@ -121,9 +121,9 @@ def main(args):
               + f"; total {total:.1f} h")
         if left:
             line = f"  left: {left / 1e9:.1f} 1e9 particle-steps ({left / rate / 3600:.1f} h at {rate:.2g}/s)"
-            if unpriced and all(near for _, _, near in unpriced):
+            if unpriced and all(near for _, near in unpriced):
                 # each run at its own latest segment's rate, the others at the nearest-sized run's
-                hours = own_hours + sum(n / near["rate"] / 3600 for _, n, near in unpriced)
+                hours = own_hours + sum(n / near["rate"] / 3600 for n, near in unpriced)
                 line += (f"; at the rates measured on this machine (a run's own latest segment, else the "
                          f"nearest-sized run's), {hours_text(hours)} of one run at a time")
             elif measured:   # the most recently written: the machine the study runs on now
